@@ -1,0 +1,31 @@
+"""Shared test fixtures: paths to ../shared (never copied into the repo) and small helpers."""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+SHARED = Path(os.environ.get("OMNI_SHARED", ROOT.parent / "shared")).resolve()
+REFERENCE = SHARED / "reference"
+MOCAP = SHARED / "mocap"
+
+
+@pytest.fixture(scope="session")
+def shared_dir() -> Path:
+    if not SHARED.is_dir():
+        pytest.skip(f"../shared not found at {SHARED}")
+    return SHARED
+
+
+@pytest.fixture(scope="session")
+def reference_dir(shared_dir: Path) -> Path:
+    return shared_dir / "reference"
+
+
+@pytest.fixture(scope="session")
+def mocap_dir(shared_dir: Path) -> Path:
+    return shared_dir / "mocap"
