@@ -1,0 +1,60 @@
+"""``python -m omni train --data DIR --config small --out DIR``: train or fine-tune CMDM.
+
+Multi-GPU: ``torchrun --nproc_per_node N -m omni train ...`` (DDP; only rank 0 writes).
+Long CPU runs go in pieces: ``--time-limit 50`` then the same command with ``--resume``.
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data", required=True, type=Path, help="HumanML3D-layout dataset folder")
+    parser.add_argument("--out", required=True, type=Path, help="checkpoint folder (written and resumed)")
+    parser.add_argument("--config", default="small", choices=("tiny", "small", "official"),
+                        help="model size preset (ignored with --init-from)")
+    parser.add_argument("--steps", type=int, default=10_000, help="total optimiser steps")
+    parser.add_argument("--batch-size", type=int, default=32, help="per-process batch size")
+    parser.add_argument("--lr", type=float, default=1e-4)
+    parser.add_argument("--weight-decay", type=float, default=0.0)
+    parser.add_argument("--lr-schedule", default="constant", choices=("constant", "cosine"))
+    parser.add_argument("--warmup-steps", type=int, default=0)
+    parser.add_argument("--grad-clip", type=float, default=0.0, help="max grad norm (0 = off, as official)")
+    parser.add_argument("--joint-sampling", default="official", choices=("official", "any", "multi"),
+                        help="official: one of the 6 joints; any: any of 22; multi: joint subsets")
+    parser.add_argument("--train-guidance", action="store_true",
+                        help="spatial guidance on x_t during training (spec §4.3)")
+    parser.add_argument("--init-from", type=Path, default=None,
+                        help="fine-tune from a checkpoint folder or the official model_humanml3d.pt")
+    parser.add_argument("--init-control-from-base", action="store_true",
+                        help="copy the base weights into the trainable copy (the paper's init)")
+    parser.add_argument("--text-encoder", default="minilm", choices=("minilm", "clip-vit-b32"))
+    parser.add_argument("--resume", action="store_true", help="continue exactly from --out")
+    parser.add_argument("--device", default="auto", help="auto | cpu | cuda[:N]")
+    parser.add_argument("--time-limit", type=float, default=None, help="minutes; stop cleanly and save")
+    parser.add_argument("--val-every", type=int, default=500)
+    parser.add_argument("--val-batches", type=int, default=8)
+    parser.add_argument("--save-every", type=int, default=1000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-progress", action="store_true", help="no tqdm bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    from omni.train import TrainConfig, train
+
+    config = TrainConfig(
+        data=args.data, out=args.out, model=args.config, steps=args.steps, batch_size=args.batch_size,
+        lr=args.lr, weight_decay=args.weight_decay, lr_schedule=args.lr_schedule,
+        warmup_steps=args.warmup_steps, grad_clip=args.grad_clip, joint_sampling=args.joint_sampling,
+        train_guidance=args.train_guidance, init_from=args.init_from,
+        init_control_from_base=args.init_control_from_base, resume=args.resume, device=args.device,
+        time_limit=args.time_limit, val_every=args.val_every, val_batches=args.val_batches,
+        save_every=args.save_every, seed=args.seed, text_encoder=args.text_encoder,
+        progress=not args.no_progress,
+    )
+    summary = train(config)
+    if summary.get("is_main", True):
+        print(f"step {summary['step']}: loss {summary['last_loss']:.4f} -> {summary['out']}"
+              + (" (stopped at the time limit; rerun with --resume)" if summary["stopped_early"] else ""))
+    return 0

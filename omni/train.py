@@ -1,0 +1,449 @@
+"""Trainer for CMDM (spec §7, §4.3): ``python -m omni train --data DIR --config small --out DIR``.
+
+Masked MSE on x0 (``masked_l2``), uniform t, text dropout inside the model, hints sampled from
+the ground truth by the data loader, optional training-time spatial guidance on x_t, AdamW
+(weight decay 0, constant lr by default), periodic validation loss, a checkpoint folder with
+trainer state for an exact ``--resume``, ``--time-limit`` for long CPU runs in pieces, bf16
+autocast on CUDA and multi-process DDP under ``torchrun`` (only rank 0 writes).
+
+Reproducibility: the batch order of epoch ``e`` comes from a ``BucketBatchSampler`` seeded with
+``seed * 1000 + e`` and item contents from the seeded ``MotionDataset`` (seed, epoch, index); a
+resume rebuilds that epoch's batch list, skips the batches already seen (without loading them)
+and restores every RNG state saved with the checkpoint, so 2 + 2 steps equal 4 steps.
+"""
+from __future__ import annotations
+
+import math
+import os
+import random
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch import Tensor
+from tqdm.auto import tqdm
+
+from omni.checkpoint import (TRAINING_FILE, load_checkpoint, load_official_state_dict, load_trainer_state,
+                             save_checkpoint)
+from omni.model import CMDM, ModelConfig
+from omni.text import TEXT_ENCODER_DIMS, shared_text_encoder
+
+JOINT_SAMPLING = ("official", "any", "multi")
+LR_SCHEDULES = ("constant", "cosine")
+
+
+@dataclass
+class TrainConfig:
+    """Everything a training run needs; ``python -m omni train`` fills it from flags."""
+
+    data: Path
+    out: Path
+    model: str = "small"  # preset name; ignored when init_from gives a model
+    steps: int = 10_000
+    batch_size: int = 32
+    lr: float = 1e-4
+    weight_decay: float = 0.0
+    lr_schedule: str = "constant"
+    warmup_steps: int = 0
+    grad_clip: float = 0.0  # 0 = off (the official code does not clip)
+    joint_sampling: str = "official"
+    train_guidance: bool = False
+    init_from: Path | None = None
+    init_control_from_base: bool = False
+    resume: bool = False
+    device: str = "auto"
+    time_limit: float | None = None  # minutes
+    val_every: int = 500
+    val_batches: int = 8
+    save_every: int = 1000
+    seed: int = 0
+    text_encoder: str = "minilm"
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        self.data, self.out = Path(self.data), Path(self.out)
+        self.init_from = Path(self.init_from) if self.init_from else None
+        for name in ("steps", "batch_size", "val_every", "save_every", "val_batches"):
+            if int(getattr(self, name)) <= 0:
+                raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)}")
+        if not self.lr > 0:
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if self.joint_sampling not in JOINT_SAMPLING:
+            raise ValueError(f"joint_sampling must be one of {JOINT_SAMPLING}, got {self.joint_sampling!r}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
+        if self.text_encoder not in TEXT_ENCODER_DIMS:
+            raise ValueError(f"text_encoder must be one of {sorted(TEXT_ENCODER_DIMS)}, got {self.text_encoder!r}")
+        if self.time_limit is not None and self.time_limit <= 0:
+            raise ValueError(f"time_limit must be > 0 minutes, got {self.time_limit}")
+        if not self.data.is_dir():
+            raise ValueError(f"data folder {self.data} does not exist")
+
+
+def masked_l2(pred: Tensor, target: Tensor, frame_mask: Tensor) -> Tensor:
+    """Official ``masked_l2``: Σ over valid frames and features of (pred − target)² divided by
+    (features · valid frames), per sample, then the batch mean. pred/target [B, T, F], mask [B, T]."""
+    m = frame_mask.to(pred.dtype).unsqueeze(-1)
+    per_sample = ((pred - target) ** 2 * m).sum((1, 2)) / (m.sum((1, 2)) * pred.shape[-1]).clamp_min(1)
+    return per_sample.mean()
+
+
+# ----------------------------------------------------------------------------- distributed
+
+@dataclass
+class DistInfo:
+    rank: int = 0
+    world_size: int = 1
+    local_rank: int = 0
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+
+def init_distributed(device_kind: str) -> DistInfo:
+    """Join the ``torchrun`` process group described by RANK / WORLD_SIZE env vars (if any)."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return DistInfo()
+    if not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if device_kind == "cuda" else "gloo", init_method="env://")
+    return DistInfo(dist.get_rank(), dist.get_world_size(), int(os.environ.get("LOCAL_RANK", "0")))
+
+
+def resolve_device(name: str, local_rank: int = 0) -> torch.device:
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise ValueError(f"device {name!r} requested but CUDA is not available")
+        return torch.device(name if ":" in name else f"cuda:{local_rank}")
+    if name != "cpu":
+        raise ValueError(f"device must be 'auto', 'cpu' or 'cuda[:N]', got {name!r}")
+    return torch.device("cpu")
+
+
+# ----------------------------------------------------------------------------- RNG state
+
+def _rng_state(gen: torch.Generator) -> dict[str, Any]:
+    """All RNG streams as weights_only-loadable values (tensors, ints, lists)."""
+    np_state = np.random.get_state()
+    py_state = random.getstate()
+    state = {
+        "torch": torch.get_rng_state(), "trainer": gen.get_state(),
+        "numpy": [np_state[0], torch.from_numpy(np_state[1].astype(np.int64)), *map(int, np_state[2:4]),
+                  float(np_state[4])],
+        "python": [py_state[0], list(py_state[1]), py_state[2]],
+    }
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def _set_rng_state(state: dict[str, Any], gen: torch.Generator) -> None:
+    torch.set_rng_state(state["torch"])
+    gen.set_state(state["trainer"])
+    name, keys, pos, has_gauss, cached = state["numpy"]
+    np.random.set_state((name, keys.numpy().astype(np.uint32), pos, has_gauss, cached))
+    version, internal, gauss = state["python"]
+    random.setstate((version, tuple(internal), gauss))
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+# ----------------------------------------------------------------------------- text bank
+
+class CaptionBank:
+    """The frozen text encoder run once per distinct caption; batches index a device tensor."""
+
+    def __init__(self, encoder, captions: list[str], device: torch.device, progress: bool = True,
+                 chunk: int = 256) -> None:
+        self.encoder, self.device = encoder, device
+        unique = sorted(set(c.strip() for c in captions))
+        rows = [torch.zeros(0, encoder.dim)]
+        for i in tqdm(range(0, len(unique), chunk), desc="encoding captions", disable=not progress,
+                      leave=False):
+            rows.append(encoder.encode(unique[i:i + chunk]))
+        self.index = {c: i for i, c in enumerate(unique)}
+        self.table = torch.cat(rows).to(device)
+
+    def __call__(self, texts: list[str]) -> Tensor:
+        """texts (B) -> [B, dim] on the bank's device (captions not seen at start are encoded now)."""
+        missing = [t for t in dict.fromkeys(s.strip() for s in texts) if t not in self.index]
+        if missing:
+            self.table = torch.cat([self.table, self.encoder.encode(missing).to(self.device)])
+            self.index.update({t: len(self.index) + i for i, t in enumerate(missing)})
+        idx = torch.tensor([self.index[t.strip()] for t in texts], device=self.device)
+        return self.table[idx]
+
+
+def dataset_captions(dataset) -> list[str]:
+    """Every caption a MotionDataset can emit (for CaptionBank pre-encoding)."""
+    return [c for entry in dataset.entries for c in entry.captions]
+
+
+# ----------------------------------------------------------------------------- trainer
+
+class Trainer:
+    """One training run (single process or one DDP rank)."""
+
+    def __init__(self, config: TrainConfig) -> None:
+        from omni.data.loader import MotionDataset
+        from omni.diffusion import GaussianDiffusion
+
+        self.cfg = cfg = config
+        kind = "cuda" if cfg.device.startswith("cuda") or (cfg.device == "auto" and torch.cuda.is_available()) else "cpu"
+        self.dist = init_distributed(kind)
+        self.device = resolve_device(cfg.device, self.dist.local_rank)
+        if self.device.type == "cuda":
+            torch.cuda.set_device(self.device)
+        torch.manual_seed(cfg.seed)  # same init on every rank
+        np.random.seed(cfg.seed + self.dist.rank)
+        random.seed(cfg.seed + self.dist.rank)
+        self.gen = torch.Generator(device="cpu").manual_seed(cfg.seed * 7919 + self.dist.rank)
+
+        self.model, model_config, text_name, self.feature_norm, self.hint_norm, self.init_meta = self._build_model()
+        self.model_config, self.text_encoder_name = model_config, text_name
+        self.model.to(self.device)
+        self.ddp = None
+        if self.dist.world_size > 1:
+            self.ddp = torch.nn.parallel.DistributedDataParallel(
+                self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
+        self.optimizer = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.diffusion = GaussianDiffusion(num_timesteps=1000, schedule="cosine")
+
+        # Seeded datasets: item i of epoch e is a pure function of (seed, e, i) -> exact resume.
+        self.train_set = MotionDataset(cfg.data, "train", mode="train", joint_sampling=cfg.joint_sampling,
+                                       seed=cfg.seed, feature_norm=self.feature_norm, hint_norm=self.hint_norm)
+        val_split = next((s for s in ("val", "test") if (cfg.data / f"{s}.txt").is_file()
+                          and (cfg.data / f"{s}.txt").read_text().strip()), None)
+        self.val_set = (MotionDataset(cfg.data, val_split, mode="train", joint_sampling=cfg.joint_sampling,
+                                      seed=cfg.seed, feature_norm=self.feature_norm, hint_norm=self.hint_norm)
+                        if val_split else None)
+        if self.feature_norm is None:  # a fresh model uses the dataset's statistics
+            self.feature_norm, self.hint_norm = self.train_set.feature_norm, self.train_set.hint_norm
+        encoder = shared_text_encoder(text_name)  # one load per process (MiniLM takes seconds)
+        captions = dataset_captions(self.train_set) + (dataset_captions(self.val_set) if self.val_set else [])
+        self.text = CaptionBank(encoder, captions, self.device, progress=cfg.progress and self.dist.is_main)
+        self.guidance = self._build_guidance() if cfg.train_guidance else None
+
+        self.step, self.epoch, self.batch_in_epoch = 0, 0, 0
+        self.history: list[dict[str, float]] = []
+        if cfg.resume:
+            self._resume()
+
+    # -- setup -----------------------------------------------------------------------------
+    def _build_model(self):
+        cfg = self.cfg
+        if cfg.init_from is None:
+            mc = ModelConfig.preset(cfg.model)
+            if cfg.init_control_from_base:
+                mc = replace(mc, init_control_from_base=True)
+            mc = replace(mc, text_dim=TEXT_ENCODER_DIMS[cfg.text_encoder])  # the encoder fixes text_dim
+            return CMDM(mc), mc, cfg.text_encoder, None, None, {}
+        src = cfg.init_from
+        if src.is_dir():  # one of our checkpoint folders: its config, stats and text encoder
+            ck = load_checkpoint(src)
+            return ck.model.train(), ck.config, ck.text_encoder_name, ck.feature_norm, ck.hint_norm, {"init_from": str(src)}
+        if src.suffix == ".pt":  # the released OmniControl model (CLIP text, HumanML3D stats = the data's)
+            mc = ModelConfig.official()
+            model = CMDM(mc)
+            model.load_weights(load_official_state_dict(src), source=str(src))
+            if cfg.init_control_from_base:
+                model.init_control_from_base()
+            return model, mc, "clip-vit-b32", None, None, {"init_from": str(src)}
+        raise ValueError(f"init_from {src} is neither a checkpoint folder nor an official .pt file")
+
+    def _build_guidance(self):
+        """Training-time spatial guidance (spec §4.3) from omni.guidance."""
+        from omni.guidance import training_guidance
+
+        def guide(x_t: Tensor, t: Tensor, hint: Tensor, hint_mask: Tensor) -> Tensor:
+            return training_guidance(x_t, t, hint, hint_mask, self.feature_norm, self.hint_norm,
+                                     self.diffusion)
+
+        return guide
+
+    def _resume(self) -> None:
+        info_path = self.cfg.out / TRAINING_FILE
+        if not info_path.is_file():
+            raise ValueError(f"--resume: no checkpoint with {TRAINING_FILE} in {self.cfg.out}")
+        ck = load_checkpoint(self.cfg.out)
+        if ck.config != self.model_config:
+            raise ValueError(f"--resume: checkpoint model config {ck.config} differs from {self.model_config}")
+        self.model.load_state_dict(ck.model.state_dict())
+        state = load_trainer_state(self.cfg.out)
+        if state is None:
+            raise ValueError(f"--resume: {self.cfg.out} has no trainer_state.pt")
+        self.optimizer.load_state_dict(state["optimizer"])
+        info = ck.training or {}
+        self.step, self.epoch, self.batch_in_epoch = info["step"], info["epoch"], info["batch_in_epoch"]
+        self.history = info.get("history", [])
+        rng = state["rng"][self.dist.rank] if self.dist.rank < len(state["rng"]) else state["rng"][0]
+        _set_rng_state(rng, self.gen)
+
+    # -- data ------------------------------------------------------------------------------
+    def _epoch_batches(self, epoch: int, skip: int) -> Iterator[dict]:
+        """Epoch ``epoch``'s length-bucketed batches for this rank, after ``skip`` of them.
+
+        Batch order (seed, epoch) and item contents (dataset seed, epoch, index) are both
+        deterministic, so a resume only has to skip, and skipped batches are never loaded.
+        """
+        from omni.data.loader import BucketBatchSampler
+
+        self.train_set.set_epoch(epoch)
+        sampler = BucketBatchSampler(self.train_set.lengths, self.cfg.batch_size, shuffle=True, drop_last=True,
+                                     seed=self.cfg.seed * 1000 + epoch)
+        # DistributedSampler-like: every rank sees the same bucketed order and takes its share
+        # (whole batches, so all ranks step the same number of times per epoch).
+        batches = list(sampler)
+        usable = len(batches) - len(batches) % self.dist.world_size
+        mine = batches[self.dist.rank:usable:self.dist.world_size]
+        for indices in mine[skip:]:
+            yield self.train_set.collate([self.train_set[i] for i in indices])
+
+    def _batches(self) -> Iterator[dict]:
+        skip = self.batch_in_epoch
+        while True:
+            got = False
+            for batch in self._epoch_batches(self.epoch, skip):
+                got = True
+                yield batch
+            if not got and skip == 0:
+                raise ValueError(f"training split of {self.cfg.data} yields no batch of size "
+                                 f"{self.cfg.batch_size} per rank; lower --batch-size")
+            self.epoch, self.batch_in_epoch, skip = self.epoch + 1, 0, 0
+
+    def _to_device(self, batch: dict) -> dict:
+        return {k: v.to(self.device, non_blocking=True) if isinstance(v, Tensor) else v for k, v in batch.items()}
+
+    # -- one step --------------------------------------------------------------------------
+    def _lr(self, step: int) -> float:
+        cfg = self.cfg
+        if cfg.warmup_steps and step < cfg.warmup_steps:
+            return cfg.lr * (step + 1) / cfg.warmup_steps
+        if cfg.lr_schedule == "cosine":
+            progress = (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps)
+            return cfg.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
+        return cfg.lr
+
+    def loss(self, batch: dict, generator: torch.Generator | None = None) -> Tensor:
+        """Masked x0 MSE of one batch (noise and t drawn from ``generator``)."""
+        gen = generator or self.gen
+        x0 = batch["features"]
+        b = x0.shape[0]
+        t = torch.randint(0, self.diffusion.num_timesteps, (b,), generator=gen).to(self.device)
+        noise = torch.randn(x0.shape, generator=gen).to(self.device)
+        x_t = self.diffusion.q_sample(x0, t, noise)
+        if self.guidance is not None:
+            x_t = self.guidance(x_t, t, batch["hint"], batch["hint_mask"]).detach()
+        model = self.ddp or self.model
+        with torch.autocast("cuda", dtype=torch.bfloat16, enabled=self.device.type == "cuda"):
+            pred = model(x_t, t, self.text(batch["text"]), batch["hint"], batch["hint_mask"], batch["frame_mask"])
+        return masked_l2(pred.float(), x0, batch["frame_mask"])
+
+    def train_step(self, batch: dict) -> float:
+        self.model.train()
+        for group in self.optimizer.param_groups:
+            group["lr"] = self._lr(self.step)
+        loss = self.loss(self._to_device(batch))
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.cfg.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.grad_clip)
+        self.optimizer.step()
+        self.step += 1
+        self.batch_in_epoch += 1
+        return float(loss.detach())
+
+    @torch.no_grad()
+    def validate(self) -> float | None:
+        """Mean loss over the first ``val_batches`` val batches, fixed t/noise (comparable runs)."""
+        if self.val_set is None:
+            return None
+        from omni.data.loader import BucketBatchSampler
+
+        self.model.eval()
+        gen = torch.Generator().manual_seed(12345)
+        self.val_set.set_epoch(0)
+        sampler = BucketBatchSampler(self.val_set.lengths, self.cfg.batch_size, shuffle=False, drop_last=False)
+        losses = []
+        for indices in list(sampler)[: self.cfg.val_batches]:
+            batch = self.val_set.collate([self.val_set[i] for i in indices])
+            losses.append(float(self.loss(self._to_device(batch), gen)))
+        self.model.train()
+        value = float(np.mean(losses)) if losses else None
+        if value is not None and self.dist.world_size > 1:
+            tensor = torch.tensor([value], device=self.device)
+            dist.all_reduce(tensor)
+            value = float(tensor) / self.dist.world_size
+        return value
+
+    # -- saving ----------------------------------------------------------------------------
+    def save(self) -> Path | None:
+        rngs = [_rng_state(self.gen)]
+        if self.dist.world_size > 1:  # every rank's RNG so a DDP resume is exact too
+            gathered: list[Any] = [None] * self.dist.world_size
+            dist.all_gather_object(gathered, rngs[0])
+            rngs = gathered
+        if not self.dist.is_main:
+            return None
+        training = {"step": self.step, "epoch": self.epoch, "batch_in_epoch": self.batch_in_epoch,
+                    "history": self.history, "train_config": {k: str(v) if isinstance(v, Path) else v
+                                                              for k, v in asdict(self.cfg).items()}}
+        return save_checkpoint(self.cfg.out, self.model, self.model_config, self.feature_norm, self.hint_norm,
+                               meta={"trained_steps": self.step, "world_size": self.dist.world_size,
+                                     **self.init_meta},
+                               text_encoder=self.text_encoder_name, training=training,
+                               trainer_state={"optimizer": self.optimizer.state_dict(), "rng": rngs})
+
+    # -- loop ------------------------------------------------------------------------------
+    def fit(self) -> dict[str, Any]:
+        """Train until ``steps`` (or the time limit); save; return a summary."""
+        cfg = self.cfg
+        start = time.monotonic()
+        bar = tqdm(total=cfg.steps, initial=self.step, desc="train", disable=not (cfg.progress and self.dist.is_main))
+        last_loss, stopped_early, ema = float("nan"), False, None
+        batches = self._batches()
+        while self.step < cfg.steps:
+            last_loss = self.train_step(next(batches))
+            ema = last_loss if ema is None else 0.98 * ema + 0.02 * last_loss
+            bar.update(1)
+            bar.set_postfix(loss=f"{ema:.4f}", epoch=self.epoch)
+            record: dict[str, float] = {}
+            if self.step % cfg.val_every == 0 or self.step == cfg.steps:
+                val = self.validate()
+                record = {"step": self.step, "train_loss": ema, **({"val_loss": val} if val is not None else {})}
+                self.history.append(record)
+                if val is not None and self.dist.is_main:
+                    bar.write(f"step {self.step}: train {ema:.4f} val {val:.4f}")
+            over_time = cfg.time_limit is not None and time.monotonic() - start > cfg.time_limit * 60
+            if self.dist.world_size > 1:  # all ranks must agree to stop (collectives in save)
+                flag = torch.tensor([float(over_time)], device=self.device)
+                dist.all_reduce(flag)
+                over_time = bool(flag.item())
+            if self.step % cfg.save_every == 0 or over_time or self.step == cfg.steps:
+                self.save()
+            if over_time:
+                stopped_early = True
+                if self.dist.is_main:
+                    bar.write(f"time limit reached at step {self.step}; saved to {cfg.out} (resume with --resume)")
+                break
+        bar.close()
+        return {"step": self.step, "last_loss": last_loss, "stopped_early": stopped_early,
+                "is_main": self.dist.is_main,
+                "history": self.history, "out": str(cfg.out)}
+
+
+def train(config: TrainConfig) -> dict[str, Any]:
+    """Run a training job (single process, or one rank under torchrun)."""
+    trainer = Trainer(config)
+    try:
+        return trainer.fit()
+    finally:
+        if trainer.dist.world_size > 1 and dist.is_initialized():
+            dist.barrier()

@@ -1,0 +1,201 @@
+"""Trainer (issue 3 item 8; spec §7, §4.3): loss, optimisation, checkpoints, resume, DDP."""
+from __future__ import annotations
+
+import os
+import socket
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from omni.checkpoint import load_checkpoint, load_trainer_state
+from omni.model import ModelConfig
+from omni.train import TrainConfig, Trainer, masked_l2, train
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="session")
+def tiny_data(tmp_path_factory, mocap_dir: Path) -> Path:
+    """A real 6-take dataset (12 clips with mirrors) built by omni.data from shared/mocap."""
+    from omni.data.build import build_dataset
+
+    out = tmp_path_factory.mktemp("data") / "tiny"
+    build_dataset(mocap_dir, out, workers=1, limit=6, progress=False)
+    return out
+
+
+def _cfg(data: Path, out: Path, **kw) -> TrainConfig:
+    base = dict(data=data, out=out, model="tiny", steps=4, batch_size=2, lr=1e-3, val_every=1000,
+                save_every=1000, seed=3, progress=False)
+    return TrainConfig(**{**base, **kw})
+
+
+def _weights(path: Path) -> dict[str, torch.Tensor]:
+    return load_file(str(path / "model.safetensors"))
+
+
+def test_masked_l2_matches_official_formula():
+    pred = torch.zeros(2, 3, 4)
+    target = torch.ones(2, 3, 4)
+    target[1, 2] = 10.0  # a padded frame of sample 1: must not count
+    mask = torch.tensor([[True, True, True], [True, True, False]])
+    # sample 0: 12 / (4 * 3) = 1; sample 1: 8 / (4 * 2) = 1 -> mean 1
+    assert float(masked_l2(pred, target, mask)) == pytest.approx(1.0)
+    target[0, 0, 0] = 3.0  # sample 0: (11 + 9) / 12
+    assert float(masked_l2(pred, target, mask)) == pytest.approx(((11 + 9) / 12 + 1) / 2)
+
+
+def test_config_validation(tiny_data: Path, tmp_path: Path):
+    for change, msg in [(dict(steps=0), "steps"), (dict(joint_sampling="all"), "joint_sampling"),
+                        (dict(lr=0), "lr"), (dict(lr_schedule="step"), "lr_schedule"),
+                        (dict(data=tmp_path / "none"), "data folder")]:
+        with pytest.raises(ValueError, match=msg):
+            _cfg(change.pop("data", tiny_data), tmp_path / "o", **change)
+    with pytest.raises(ValueError, match="preset"):
+        Trainer(_cfg(tiny_data, tmp_path / "o", model="huge"))
+    with pytest.raises(ValueError, match="--resume"):
+        Trainer(_cfg(tiny_data, tmp_path / "never_trained", resume=True))
+
+
+def test_one_step_lowers_loss_on_fixed_batch(tiny_data: Path, tmp_path: Path):
+    trainer = Trainer(_cfg(tiny_data, tmp_path / "o", lr=1e-3))
+    batch = trainer._to_device(next(trainer._epoch_batches(0, 0)))
+    assert batch["features"].shape[0] == 2 and batch["hint_mask"].any()
+    assert trainer.model_config == ModelConfig.tiny()
+
+    def fixed_loss() -> float:
+        trainer.model.eval()  # no dropout: the same function before and after the step
+        with torch.no_grad():
+            return float(trainer.loss(batch, torch.Generator().manual_seed(0)))
+
+    before = fixed_loss()
+    for group in trainer.optimizer.param_groups:
+        group["lr"] = 1e-3
+    trainer.model.eval()
+    loss = trainer.loss(batch, torch.Generator().manual_seed(0))
+    trainer.optimizer.zero_grad()
+    loss.backward()
+    trainer.optimizer.step()
+    after = fixed_loss()
+    assert after < before - 1e-3, (before, after)
+
+
+def test_training_guidance_changes_the_input(tiny_data: Path, tmp_path: Path):
+    plain = Trainer(_cfg(tiny_data, tmp_path / "a"))
+    guided = Trainer(_cfg(tiny_data, tmp_path / "b", train_guidance=True))
+    guided.model.load_state_dict(plain.model.state_dict())
+    batch = plain._to_device(next(plain._epoch_batches(0, 0)))
+    plain.model.eval(), guided.model.eval()
+    with torch.no_grad():
+        a = float(plain.loss(batch, torch.Generator().manual_seed(1)))
+        b = float(guided.loss(batch, torch.Generator().manual_seed(1)))
+    assert np.isfinite(b) and abs(a - b) > 1e-6
+
+
+def test_resume_equals_uninterrupted_run(tiny_data: Path, tmp_path: Path):
+    full = train(_cfg(tiny_data, tmp_path / "full", steps=4))
+    assert full["step"] == 4 and not full["stopped_early"]
+    train(_cfg(tiny_data, tmp_path / "pieces", steps=2))
+    assert load_checkpoint(tmp_path / "pieces").training["step"] == 2
+    resumed = train(_cfg(tiny_data, tmp_path / "pieces", steps=4, resume=True))
+    assert resumed["step"] == 4
+    a, b = _weights(tmp_path / "full"), _weights(tmp_path / "pieces")
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    sa, sb = load_trainer_state(tmp_path / "full"), load_trainer_state(tmp_path / "pieces")
+    assert sa["optimizer"]["state"][0]["step"] == sb["optimizer"]["state"][0]["step"] == 4
+    assert torch.equal(sa["optimizer"]["state"][5]["exp_avg_sq"], sb["optimizer"]["state"][5]["exp_avg_sq"])
+    # and training moved the weights away from a fresh initialisation with the same seed
+    torch.manual_seed(3)
+    from omni.model import CMDM
+    fresh = CMDM(ModelConfig.tiny()).weights_state_dict()
+    assert not torch.equal(fresh["embed_text.weight"], a["embed_text.weight"])
+
+
+def test_cli_time_limit_validation_and_fine_tune(tiny_data: Path, tmp_path: Path):
+    from omni.__main__ import main
+
+    out = tmp_path / "cli"
+    rc = main(["train", "--data", str(tiny_data), "--config", "tiny", "--out", str(out), "--steps", "50",
+               "--batch-size", "2", "--time-limit", "0.0001", "--val-every", "1", "--seed", "1", "--no-progress",
+               "--lr-schedule", "cosine", "--warmup-steps", "2", "--joint-sampling", "multi"])
+    assert rc == 0
+    ck = load_checkpoint(out)
+    assert ck.training["step"] == 1  # stopped cleanly after the first step
+    assert ck.training["history"][0]["val_loss"] > 0 and ck.text_encoder_name == "minilm"
+    assert (out / "trainer_state.pt").is_file() and ck.meta["trained_steps"] == 1
+    # fine-tune from that folder: its config and weights, fresh step counter
+    ft = Trainer(_cfg(tiny_data, tmp_path / "ft", init_from=out, steps=1))
+    assert ft.model_config == ck.config and ft.step == 0
+    ref = ck.model.weights_state_dict()
+    assert all(torch.equal(v, ref[k]) for k, v in ft.model.weights_state_dict().items())
+    assert main(["train", "--data", str(tmp_path / "missing"), "--out", str(out)]) == 2
+
+
+# ----------------------------------------------------------------------------- DDP (2 gloo ranks)
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _ddp_worker(rank: int, world: int, port: int, data: str, out: str, result_dir: str) -> None:
+    import torch.distributed as dist
+
+    torch.set_num_threads(1)
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world),
+                      LOCAL_RANK=str(rank))
+    trainer = Trainer(_cfg(Path(data), Path(out), steps=2, batch_size=1, device="cpu"))
+    assert trainer.dist.world_size == world and trainer.ddp is not None
+    summary = trainer.fit()
+    # every rank reports its own in-memory final parameters
+    flat = torch.cat([p.detach().flatten() for p in trainer.model.parameters()])
+    torch.save({"step": summary["step"], "flat": flat}, Path(result_dir) / f"rank{rank}.pt")
+    dist.barrier()
+    dist.destroy_process_group()
+
+
+def test_ddp_two_gloo_ranks_stay_in_sync(tiny_data: Path, tmp_path: Path):
+    import torch.multiprocessing as mp
+
+    from omni.text import shared_text_encoder
+
+    results = tmp_path / "results"
+    results.mkdir()
+    shared_text_encoder("minilm")  # loaded once here; the forked ranks inherit it (saves ~10 s each)
+    mp.start_processes(_ddp_worker, args=(2, _free_port(), str(tiny_data), str(tmp_path / "ddp"), str(results)),
+                       nprocs=2, join=True, start_method="fork")
+    r0, r1 = (torch.load(results / f"rank{r}.pt", weights_only=True) for r in (0, 1))
+    assert r0["step"] == r1["step"] == 2
+    assert torch.equal(r0["flat"], r1["flat"])  # identical parameters on both ranks
+    ck = load_checkpoint(tmp_path / "ddp")  # only rank 0 wrote, once
+    assert ck.meta["world_size"] == 2 and ck.training["step"] == 2
+    assert len(load_trainer_state(tmp_path / "ddp")["rng"]) == 2
+    saved = torch.cat([v.flatten() for v in ck.model.parameters()])
+    assert torch.equal(saved, r0["flat"])
+
+
+def test_fine_tune_from_official_pt(tiny_data: Path, tmp_path: Path, monkeypatch):
+    """The released .pt layout (pe buffers + clip_model.* keys) fine-tunes with the CLIP encoder."""
+    from omni.model import CMDM
+    from test_model import _tiny_clip
+
+    tokenizer, clip = _tiny_clip()  # random weights, projection 512 like ViT-B/32
+    clip.save_pretrained(tmp_path / "clip")
+    tokenizer.save_pretrained(tmp_path / "clip")
+    monkeypatch.setenv("OMNI_CLIP_PATH", str(tmp_path / "clip"))
+    torch.manual_seed(0)
+    official = CMDM(ModelConfig.official())
+    sd = dict(official.state_dict(), **{"clip_model.ln_final.weight": torch.ones(512)})
+    torch.save(sd, tmp_path / "model_humanml3d.pt")
+    summary = train(_cfg(tiny_data, tmp_path / "ft", init_from=tmp_path / "model_humanml3d.pt", steps=1,
+                         batch_size=1, lr=1e-5))
+    assert summary["step"] == 1
+    ck = load_checkpoint(tmp_path / "ft")
+    assert ck.config == ModelConfig.official() and ck.text_encoder_name == "clip-vit-b32"
+    moved = ck.model.weights_state_dict()["seqTransEncoder.layers.0.linear1.weight"]
+    start = official.state_dict()["seqTransEncoder.layers.0.linear1.weight"]
+    assert not torch.equal(moved, start) and (moved - start).abs().max() < 1e-4  # one small step
