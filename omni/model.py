@@ -78,8 +78,13 @@ class ModelConfig:
 
     @classmethod
     def small(cls, **overrides: Any) -> "ModelConfig":
-        """The CPU-friendly default model (256 / 4 / 4 / 512, MiniLM 384-d text): 5.36 M params."""
-        return cls(**{**dict(latent_dim=256, num_layers=4, num_heads=4, ff_size=512, text_dim=384), **overrides})
+        """The CPU-friendly default model (256 / 4 / 4 / 512, MiniLM 384-d text): 5.36 M params.
+
+        Unlike the official model it masks padded frames out of attention, so it is trained on
+        length-bucketed batches and samples exactly ``length`` frames (no 196-frame padding).
+        """
+        return cls(**{**dict(latent_dim=256, num_layers=4, num_heads=4, ff_size=512, text_dim=384,
+                             use_padding_mask=True), **overrides})
 
     @classmethod
     def official(cls, **overrides: Any) -> "ModelConfig":

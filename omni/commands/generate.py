@@ -1,0 +1,97 @@
+"""``python -m omni generate``: text (+ control JSON) → sample_<i>.npy / .bvh / .glb, control.json, metrics.json."""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from omni.motion.skeleton import FPS, MAX_FRAMES, MIN_FRAMES
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--text", required=True, help="prompt ('' = unconditional)")
+    parser.add_argument("--control", type=Path, default=None, help="control spec JSON file (see omni.control)")
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--length-seconds", type=float, default=None, help="motion length in seconds (20 fps)")
+    group.add_argument("--length", type=int, default=None, help="motion length in frames (24..196)")
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--checkpoint", type=Path, default=None, help="checkpoint folder (default: the shipped model)")
+    parser.add_argument("--random-init", choices=("tiny", "small"), default=None,
+                        help="use an untrained model of this size instead of a checkpoint (tests, benchmarks)")
+    parser.add_argument("--preset", choices=("fast", "default", "paper"), default="default")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--steps", type=int, default=None, help="denoising steps (overrides the preset)")
+    parser.add_argument("--num-samples", type=int, default=1)
+    parser.add_argument("--cfg-scale", type=float, default=None, help="classifier-free guidance scale")
+    parser.add_argument("--device", default=None, help="cpu / cuda (default: auto)")
+    parser.add_argument("--no-glb", action="store_true", help="skip the GLB files")
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from omni.control import ControlSpec
+    from omni.pipeline import OmniControlPipeline
+
+    if args.checkpoint is not None and args.random_init is not None:
+        raise ValueError("--checkpoint and --random-init: give one of them")
+    length = args.length
+    if args.length_seconds is not None:
+        if not args.length_seconds > 0:
+            raise ValueError(f"--length-seconds: must be positive, got {args.length_seconds}")
+        length = int(round(args.length_seconds * FPS))
+    if args.control is not None and not args.control.is_file():
+        raise ValueError(f"--control: file {args.control} not found")
+    # Validate the cheap inputs before loading a model and a text encoder (seconds).
+    control = ControlSpec.from_json(args.control) if args.control is not None else None
+    if control is not None:
+        control.resolve_length(length)
+    elif length is not None and not MIN_FRAMES <= length <= MAX_FRAMES:
+        raise ValueError(f"length: {length} frames is outside {MIN_FRAMES}..{MAX_FRAMES}")
+    pipe = (OmniControlPipeline.random_init(args.random_init, device=args.device) if args.random_init
+            else OmniControlPipeline.from_pretrained(args.checkpoint, device=args.device))
+    overrides = {} if args.cfg_scale is None else {"cfg_scale": args.cfg_scale}
+    bar = tqdm(desc="denoising", unit="step")
+
+    def progress(step: int, total: int, _preview: np.ndarray) -> None:
+        bar.total = total
+        bar.update(step - bar.n)
+
+    try:
+        result = pipe.generate(args.text, control=control, length=length, seed=args.seed,
+                               num_samples=args.num_samples, preset=args.preset, steps=args.steps,
+                               progress=progress, **overrides)
+    finally:
+        bar.close()
+    write_outputs(result, args.out, glb=not args.no_glb)
+    for i, m in enumerate(result.metrics):
+        err = "n/a" if m["mean_error_m"] is None else f"{m['mean_error_m'] * 100:.2f} cm"
+        print(f"sample {i}: mean keyframe error {err}, foot skating {m['foot_skating_ratio']:.3f}")
+    print(f"wrote {args.out} ({result.settings['timing']['total_s']:.1f} s)")
+    return 0
+
+
+def write_outputs(result, out: Path, glb: bool = True) -> list[Path]:
+    """Write every sample of a GenerationResult into ``out``; returns the files written."""
+    from omni.io.bvh import write_bvh
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    try:
+        from omni.export.glb import write_glb
+    except ImportError:  # the studio's exporter is optional for the CLI
+        write_glb = None
+    for i, joints in enumerate(result.joints):
+        np.save(out / f"sample_{i}.npy", joints)
+        written += [out / f"sample_{i}.npy", write_bvh(out / f"sample_{i}.bvh", joints, fps=result.fps)]
+        if glb and write_glb is not None:
+            mask = result.target_mask if result.target_mask.any() else None
+            written.append(write_glb(out / f"sample_{i}.glb", joints, target=result.target if mask is not None else None,
+                                     target_mask=mask, fps=result.fps))
+    control = result.control.to_dict() if result.control is not None else {"length": result.length, "joints": {}}
+    (out / "control.json").write_text(json.dumps(control, indent=2))
+    (out / "metrics.json").write_text(result.to_json())
+    return written + [out / "control.json", out / "metrics.json"]

@@ -1,0 +1,375 @@
+"""Spatial guidance (spec §4): the only place gradients run while sampling.
+
+The posterior mean μ_t (normalised features ``[B, T, 263]``) is decoded *as if it were clean*
+(``features_to_joints(denormalise(μ_t))``), compared with the keyframe targets (metres) and
+pushed towards them by gradient steps w.r.t. μ_t. Everything is vectorised: all samples, frames
+and the 22 joints at once, selected by the boolean mask ``[B, T, 22, 3]`` (per joint, frame *and
+axis*, so "only y under a ceiling" or "only x–z on a floor path" are just masks).
+
+Update rules (``GuidanceConfig.rule``):
+
+* ``'official'`` — the released code, quirks included (spec §4, §9.1/9.4):
+  loss = Σ_{b,n,j} ‖(P − H)·m‖₂ (an *unsquared, unnormalised* sum of per-joint distances);
+  ``μ ← μ − 20·Σ̃_t/V_b · ∇`` with ``Σ̃_t = max(Σ_t, 0.01)`` (a clamp from *below*; the code
+  decides it from sample 0, which only matters at training time where t differs per sample) and
+  ``V_b`` = the **max** per-joint keyframe count of sample b (not the total); the gradient of
+  all 263 features of frame 0 is zeroed (``grad[..., 0] = 0`` on the frame axis). A sample
+  without keyframes gets step 0 here (the official code divides by 0 and produces NaN).
+* ``'paper'`` — Eq. 3/4 and appendix A.2 as written: the loss is normalised by Σσ (number of
+  controlled joint-frames) and ``τ = 20·min(Σ_t, 0.01)/V`` (min instead of max).
+* ``'adam'`` — ours: Adam on μ_t (fresh moments at each diffusion step) with learning rate
+  ``lr`` in normalised-feature units. Adam's per-coordinate scaling fixes the conditioning
+  problem of the plain gradient (root velocities have Std ≈ 0.017 while ric positions have
+  0.12, and a pelvis position depends on the cumulative sum of all earlier velocities), which
+  is why the official rule stalls far from the keyframes on 50 respaced steps.
+* ``'normalized'`` — ours: per-sample normalised gradient steps ``μ ← μ − lr·g/‖g‖``.
+* ``'lbfgs'`` — ours, the default: L-BFGS with a strong-Wolfe line search on the *squared*
+  distances (smooth, so the quasi-Newton model fits). The decoder is nearly linear in the
+  guided features, and L-BFGS reaches sub-centimetre keyframes in ~20-50 iterations where
+  plain gradient steps need thousands. ``iters_*`` count L-BFGS iterations (each ~1.2
+  function evaluations); ``lr`` is unused; one optimiser serves the whole batch (the summed
+  loss is separable), so ``tol`` stops when *all* samples are within it.
+
+Measured (benchmarks/bench_sampling.py --rules: random tiny model, 50 respaced DDPM steps,
+CFG 2.5, 5 pelvis + 3 right-wrist keys, 120 frames; mean keyframe error, unguided 3.89 m):
+official rule 1.72 m (5400 iterations), paper-as-written rule 3.89 m, Adam 0.26 m (770),
+L-BFGS default 0.0028 m (469 evaluations).
+
+Iterations per diffusion step follow the K_e / K_l / T_s schedule (``t < late_threshold`` →
+``iters_late``), where ``t`` is the index of the (possibly respaced) diffusion. ``tol`` (metres)
+stops early once every keyframe of a sample is within it (converged samples stop moving).
+Only features 0..66 ever receive gradient (the decoder reads nothing else).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any, Literal
+
+import torch
+
+from omni.motion.representation import features_to_joints
+
+__all__ = ["GuidanceConfig", "SpatialGuidance", "GuidanceStats", "training_guidance", "keyframe_errors"]
+
+Rule = Literal["official", "paper", "adam", "normalized", "lbfgs"]
+RULES = ("official", "paper", "adam", "normalized", "lbfgs")
+LBFGS_CHUNK = 10  # L-BFGS iterations between tolerance checks
+GUIDED_FEATURES = 67  # features_to_joints reads only dims 0..66 (root + ric)
+
+
+@dataclass(frozen=True)
+class GuidanceConfig:
+    """How spatial guidance updates μ_t. See the module docstring for the rules.
+
+    iters_early (K_e) / iters_late (K_l): iterations per diffusion step, K_l when
+    ``t < late_threshold`` (T_s, in the sampler's own — possibly respaced — indices).
+    scale: the numerator of the official / paper step size (20; 0.5 at training time).
+    min_variance: the 0.01 of ``max(Σ_t, 0.01)`` (official) / ``min(Σ_t, 0.01)`` (paper).
+    lr: step size of the 'adam' / 'normalized' rules (normalised-feature units).
+    lr_late: step size used when ``t < late_threshold`` (None → lr).
+    zero_frame0: zero the gradient of every feature of frame 0 (official).
+    variable: 'mu' guides the posterior mean after the network (official inference);
+    'x_t' guides the noisy input before the network (the official training-time placement).
+    tol: early-exit tolerance in metres (None → always run all iterations).
+    skip_above: do not guide while ``t > skip_above`` (None → guide every step).
+    lr_decay: 'adam'/'normalized' learning rate multiplier reached at the last of the K
+    iterations of a step (geometric decay; 1 = constant). Decay lets Adam settle instead of
+    oscillating at ~lr around the keyframes.
+    divide_by_keyframes: the 1/V_b of the official / paper step (False at training time,
+    where the official step is a flat ``0.5·Σ̃``).
+    """
+    rule: Rule = "adam"
+    iters_early: int = 10
+    iters_late: int = 500
+    late_threshold: int = 10
+    scale: float = 20.0
+    min_variance: float = 0.01
+    lr: float = 0.05
+    lr_late: float | None = None
+    zero_frame0: bool = True
+    variable: Literal["mu", "x_t"] = "mu"
+    tol: float | None = None
+    skip_above: int | None = None
+    divide_by_keyframes: bool = True
+    lr_decay: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.rule not in RULES:
+            raise ValueError(f"GuidanceConfig.rule must be one of {RULES}, got {self.rule!r}")
+        for name in ("iters_early", "iters_late", "late_threshold"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"GuidanceConfig.{name} must be a non-negative int, got {v!r}")
+        for name in ("scale", "min_variance", "lr"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"GuidanceConfig.{name} must be a positive number, got {v!r}")
+        if self.lr_late is not None and not (math.isfinite(self.lr_late) and self.lr_late > 0):
+            raise ValueError(f"GuidanceConfig.lr_late must be a positive number, got {self.lr_late!r}")
+        if not (math.isfinite(self.lr_decay) and 0 < self.lr_decay <= 1):
+            raise ValueError(f"GuidanceConfig.lr_decay must be in (0, 1], got {self.lr_decay!r}")
+        if self.variable not in ("mu", "x_t"):
+            raise ValueError(f"GuidanceConfig.variable must be 'mu' or 'x_t', got {self.variable!r}")
+        if self.tol is not None and not (math.isfinite(self.tol) and self.tol > 0):
+            raise ValueError(f"GuidanceConfig.tol must be a positive number of metres, got {self.tol!r}")
+
+    @classmethod
+    def paper(cls) -> "GuidanceConfig":
+        """The official inference exactly (use with T = 1000 DDPM steps): K_e 10, K_l 500, T_s 10,
+        τ = 20·max(Σ_t, 0.01)/V, frame-0 gradient zeroed, guiding μ_t, no early exit."""
+        return cls(rule="official", iters_early=10, iters_late=500, late_threshold=10, scale=20.0,
+                   min_variance=0.01, zero_frame0=True, variable="mu", tol=None)
+
+    @classmethod
+    def default(cls) -> "GuidanceConfig":
+        """Ours for ~50 respaced steps (chosen by measurement, see benchmarks/bench_sampling.py):
+        L-BFGS, 5 iterations per step, 50 on the last 2 steps, stop at 5 mm."""
+        return cls(rule="lbfgs", iters_early=5, iters_late=50, late_threshold=2, zero_frame0=False, tol=0.005)
+
+    @classmethod
+    def fast(cls) -> "GuidanceConfig":
+        """Previews (~20 steps): L-BFGS, 3 iterations per step, up to 100 on the last step, stop at 1 cm."""
+        return cls(rule="lbfgs", iters_early=3, iters_late=100, late_threshold=1, zero_frame0=False, tol=0.01)
+
+    @classmethod
+    def preset(cls, name: str) -> "GuidanceConfig":
+        if name not in ("paper", "default", "fast"):
+            raise ValueError(f"guidance preset must be 'paper', 'default' or 'fast', got {name!r}")
+        return getattr(cls, name)()
+
+    def replace(self, **changes: Any) -> "GuidanceConfig":
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def iterations(self, t: int) -> int:
+        """K for diffusion index ``t`` (0 when ``t > skip_above``)."""
+        if self.skip_above is not None and t > self.skip_above:
+            return 0
+        return self.iters_late if t < self.late_threshold else self.iters_early
+
+
+@dataclass
+class GuidanceStats:
+    """Per-call record: iterations actually run and the max keyframe error (m) before / after."""
+    calls: list[dict[str, float]] = field(default_factory=list)
+
+    @property
+    def total_iterations(self) -> int:
+        return int(sum(c["iterations"] for c in self.calls))
+
+
+def _stats_tensors(norm: Any, name: str, device: torch.device, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+    mean, std = getattr(norm, "mean", None), getattr(norm, "std", None)
+    if mean is None or std is None:
+        raise ValueError(f"{name}: needs .mean and .std")
+    return (torch.as_tensor(mean, dtype=dtype, device=device), torch.as_tensor(std, dtype=dtype, device=device))
+
+
+def keyframe_errors(joints: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Per joint-frame distance over the constrained axes: ``[B, T, 22]`` metres (0 where free).
+
+    ``joints``, ``target`` ``[B, T, 22, 3]``; ``mask`` bool ``[B, T, 22, 3]``.
+    """
+    diff = (joints - target) * mask
+    # sqrt(0) has an infinite derivative; where nothing is controlled the distance is exactly 0
+    # and contributes no gradient (torch's norm backward treats 0 the same way).
+    return torch.linalg.vector_norm(diff, dim=-1)
+
+
+class SpatialGuidance:
+    """Guide normalised features towards metre-space keyframes.
+
+    ``feature_norm`` (HumanML3D Mean/Std, ``.mean``/``.std`` ``(263,)``) de-normalises μ before
+    decoding; ``hint_norm`` (``(22, 3)``) is only needed to decode normalised hints
+    (:meth:`targets_from_hint`). ``stats`` records what each call did.
+    """
+
+    def __init__(self, config: GuidanceConfig, feature_norm: Any, hint_norm: Any = None) -> None:
+        if not isinstance(config, GuidanceConfig):
+            raise ValueError(f"config must be a GuidanceConfig, got {type(config).__name__}")
+        self.config, self.feature_norm, self.hint_norm = config, feature_norm, hint_norm
+        self.stats = GuidanceStats()
+
+    # ------------------------------------------------------------------ pieces
+    def decode(self, mu: torch.Tensor) -> torch.Tensor:
+        """Normalised ``[B, T, 263]`` → joints ``[B, T, 22, 3]`` metres (differentiable)."""
+        mean, std = _stats_tensors(self.feature_norm, "feature_norm", mu.device, mu.dtype)
+        return features_to_joints(mu * std + mean)
+
+    def targets_from_hint(self, hint: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """Normalised hint ``[B, T, 22, 3]`` → metres, zero where ``mask`` is False."""
+        if self.hint_norm is None:
+            raise ValueError("hint_norm: required to de-normalise hints")
+        mean, std = _stats_tensors(self.hint_norm, "hint_norm", hint.device, hint.dtype)
+        return (hint * std.reshape(22, 3) + mean.reshape(22, 3)) * mask
+
+    @staticmethod
+    def _check(mu: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        if mu.dim() != 3:
+            raise ValueError(f"mu: expected [B, T, 263], got {tuple(mu.shape)}")
+        b, n = mu.shape[:2]
+        if tuple(target.shape) != (b, n, 22, 3):
+            raise ValueError(f"target: expected {(b, n, 22, 3)}, got {tuple(target.shape)}")
+        if tuple(mask.shape) != (b, n, 22, 3):
+            raise ValueError(f"mask: expected {(b, n, 22, 3)}, got {tuple(mask.shape)}")
+        if mask.dtype != torch.bool:
+            raise ValueError(f"mask: must be bool, got {mask.dtype}")
+        return mask
+
+    def _fixed_step(self, variance: torch.Tensor | float, mask: torch.Tensor) -> torch.Tensor:
+        """Per-sample step size ``[B, 1, 1]`` of the official / paper rules."""
+        cfg = self.config
+        var = torch.as_tensor(variance, dtype=torch.float64).reshape(-1)
+        if cfg.rule == "official":
+            # official: `if model_variance[0] < min_variance: model_variance = min_variance`
+            var = torch.full_like(var, cfg.min_variance) if float(var[0]) < cfg.min_variance else var
+        else:  # paper: Σ̂ = min(Σ_t, 0.01)
+            var = var.clamp(max=cfg.min_variance)
+        per_joint = mask.any(-1).sum(1)               # [B, 22] controlled frames per joint
+        v = per_joint.max(-1).values.to(torch.float64)  # V_b = max per-joint count
+        denom = v.clamp(min=1) if cfg.divide_by_keyframes else torch.ones_like(v)
+        step = torch.where(v > 0, cfg.scale * var.to(v.device) / denom, torch.zeros_like(v))
+        return step.reshape(-1, 1, 1)
+
+    # ------------------------------------------------------------------ main
+    def __call__(self, mu: torch.Tensor, t: int, variance: float | torch.Tensor,
+                 target: torch.Tensor, mask: torch.Tensor, iterations: int | None = None) -> torch.Tensor:
+        """Guide ``mu [B, T, 263]`` (normalised) towards ``target [B, T, 22, 3]`` (metres) on ``mask``.
+
+        ``t``: diffusion index (decides K); ``variance``: Σ_t (scalar or ``[B]``).
+        Returns a detached tensor; inputs are not modified.
+        """
+        mask = self._check(mu, target, mask)
+        cfg = self.config
+        k = cfg.iterations(int(t)) if iterations is None else int(iterations)
+        active_samples = mask.flatten(1).any(1)                # samples with any keyframe
+        if k == 0 or not bool(active_samples.any()):
+            return mu.detach()
+        target = target.to(mu.dtype)
+        lr = cfg.lr_late if (cfg.lr_late is not None and int(t) < cfg.late_threshold) else cfg.lr
+        n_keys = mask.any(-1).flatten(1).sum(1).clamp(min=1).to(mu.dtype)  # Σσ per sample
+        frame_keep = torch.ones_like(mu[:1, :, :1])
+        if cfg.zero_frame0:
+            frame_keep[:, 0] = 0.0
+        if cfg.rule == "lbfgs":
+            return self._lbfgs(mu, int(t), k, target, mask, frame_keep)
+        step = self._fixed_step(variance, mask).to(mu) if cfg.rule in ("official", "paper") else None
+        x = mu.detach().clone().requires_grad_(True)
+        opt = torch.optim.Adam([x], lr=lr) if cfg.rule == "adam" else None
+        gamma = cfg.lr_decay ** (1.0 / max(k - 1, 1))
+        before = after = float("nan")
+        done = 0
+        for it in range(k):
+            with torch.enable_grad():
+                dist = keyframe_errors(self.decode(x), target, mask)     # [B, T, 22]
+                per_sample = dist.flatten(1)
+                loss_b = per_sample.sum(1) / n_keys if cfg.rule == "paper" else per_sample.sum(1)
+                grad, = torch.autograd.grad(loss_b.sum(), x)
+            worst = per_sample.max(1).values.detach()                  # [B]
+            if it == 0:
+                before = float(worst.max())
+            after = float(worst.max())
+            moving = active_samples
+            if cfg.tol is not None:
+                moving = moving & (worst > cfg.tol)
+                if not bool(moving.any()):
+                    break
+            keep = frame_keep * moving.to(mu.dtype).reshape(-1, 1, 1)
+            grad = grad * keep
+            with torch.no_grad():
+                if cfg.rule in ("official", "paper"):
+                    x -= step * grad
+                elif cfg.rule == "normalized":
+                    norm = grad.flatten(1).norm(dim=1).clamp(min=1e-12).reshape(-1, 1, 1)
+                    x -= lr * gamma ** it * grad / norm
+                else:
+                    prev = x.detach().clone()
+                    x.grad = grad
+                    opt.param_groups[0]["lr"] = lr * gamma ** it
+                    opt.step()
+                    # Adam's momentum would keep moving converged samples and frame 0: pin them
+                    x.copy_(torch.where(keep > 0, x, prev))
+            done = it + 1
+        self.stats.calls.append({"t": int(t), "iterations": done, "max_error_before": before,
+                                 "max_error_after": after})
+        return x.detach()
+
+    def _lbfgs(self, mu: torch.Tensor, t: int, k: int, target: torch.Tensor, mask: torch.Tensor,
+               frame_keep: torch.Tensor) -> torch.Tensor:
+        """L-BFGS (strong-Wolfe line search) on Σ squared keyframe distances, in chunks of
+        ``LBFGS_CHUNK`` iterations so the tolerance can stop it. The samples of a batch are
+        independent, so their summed loss is separable and one optimiser serves them all."""
+        cfg = self.config
+        # Only features 0..66 reach the decoder: optimising just them makes L-BFGS' many dot
+        # products 4x cheaper and leaves 67..262 bit-identical.
+        rest = mu[..., GUIDED_FEATURES:].detach()
+        x = mu[..., :GUIDED_FEATURES].detach().clone().requires_grad_(True)
+        keep = frame_keep
+        opt = torch.optim.LBFGS([x], lr=1.0, max_iter=LBFGS_CHUNK, history_size=10,
+                                line_search_fn="strong_wolfe", tolerance_grad=1e-10, tolerance_change=1e-14)
+        evals, worst = [0], [float("nan")]
+
+        def closure() -> torch.Tensor:
+            opt.zero_grad()
+            dist = keyframe_errors(self.decode(torch.cat([x, rest], -1)), target, mask)
+            worst[0] = float(dist.detach().max())
+            loss = (dist ** 2).sum()
+            loss.backward()
+            x.grad.mul_(keep)
+            evals[0] += 1
+            return loss
+
+        with torch.enable_grad():
+            closure()
+            before, done = worst[0], 0
+            while done < k and not (cfg.tol is not None and worst[0] <= cfg.tol):
+                opt.param_groups[0]["max_iter"] = min(LBFGS_CHUNK, k - done)
+                n_before = evals[0]
+                opt.step(closure)
+                done += opt.param_groups[0]["max_iter"]
+                if evals[0] - n_before <= 1:  # returned at once: gradient / change tolerance met
+                    break
+        out = torch.cat([x.detach(), rest], -1)
+        with torch.no_grad():
+            after = float(keyframe_errors(self.decode(out), target, mask).max())
+        self.stats.calls.append({"t": t, "iterations": evals[0], "max_error_before": before,
+                                 "max_error_after": after})
+        return out
+
+    def guide_fn(self, target: torch.Tensor, mask: torch.Tensor):
+        """A ``guide_fn(mean, StepInfo) -> mean`` for :func:`omni.diffusion.sample`."""
+        target = target.detach()
+
+        def fn(mean: torch.Tensor, info: Any) -> torch.Tensor:
+            return self(mean, info.t, info.variance, target.to(mean.device), mask.to(mean.device))
+
+        return fn
+
+
+def training_guidance(x_t: torch.Tensor, t: torch.Tensor, hint: torch.Tensor, hint_mask: torch.Tensor,
+                      feature_norm: Any, hint_norm: Any, diffusion: Any = None, *, scale: float = 0.5,
+                      iters: tuple[int, int] = (20, 100), late_threshold: int = 20) -> torch.Tensor:
+    """Training-time guidance on x_t (spec §4.3): official rule with scale 0.5 (no 1/V),
+    K = 100 if ``t[0] < 20`` else 20, Σ̃ = max(Σ_t, 0.01) decided from sample 0, frame 0 zeroed.
+
+    ``x_t [B, T, 263]`` normalised, ``t [B]`` original (1000-step) timesteps, ``hint`` normalised
+    ``[B, T, 22, 3]`` and ``hint_mask`` bool ``[B, T, 22, 3]``. Returns guided x_t (no grad).
+    """
+    from omni.diffusion import GaussianDiffusion
+
+    if t.dim() != 1 or t.shape[0] != x_t.shape[0]:
+        raise ValueError(f"t: expected shape [{x_t.shape[0]}], got {tuple(t.shape)}")
+    diffusion = diffusion or _DEFAULT_DIFFUSION.setdefault("d", GaussianDiffusion())
+    variance = torch.exp(torch.as_tensor(diffusion.posterior_log_variance_clipped)[t.cpu().long()])
+    cfg = GuidanceConfig(rule="official", iters_early=iters[0], iters_late=iters[1],
+                         late_threshold=late_threshold, scale=scale, zero_frame0=True,
+                         variable="x_t", divide_by_keyframes=False)
+    g = SpatialGuidance(cfg, feature_norm, hint_norm)
+    mask = hint_mask.bool()
+    return g(x_t, int(t[0]), variance, g.targets_from_hint(hint, mask), mask)
+
+
+_DEFAULT_DIFFUSION: dict[str, Any] = {}

@@ -1,0 +1,407 @@
+"""One entry point: text (+ optional spatial control) → motions, with everything that was used.
+
+    pipe = OmniControlPipeline.from_pretrained()            # omni/weights/default
+    res = pipe.generate("a person walks in a circle", control="circle.json", preset="default")
+    res.joints          # (N, T, 22, 3) float32 metres
+
+Presets bundle sampler, steps, CFG scale and the spatial-guidance config:
+
+| preset  | sampler | steps | cfg | guidance |
+|---|---|---|---|---|
+| fast    | DDPM    | 20    | 2.5 | ``GuidanceConfig.fast()``  (L-BFGS, tol 1 cm) |
+| default | DDPM    | 50    | 2.5 | ``GuidanceConfig.default()`` (L-BFGS, tol 5 mm) |
+| paper   | DDPM    | 1000  | 2.5 | ``GuidanceConfig.paper()`` (the official code exactly) |
+
+Length precedence: an explicit ``length=`` argument, else the control's ``"length"``, else 196;
+an explicit length that differs from the control's own raises ``ValueError``.
+
+Frames the model sees: a model built with ``use_padding_mask`` attends only to real frames, so
+generating ``length`` frames directly is equivalent to masking a 196-frame tail and cheaper.
+A model without padding masks (the official one) was trained on sequences zero-padded to 196
+whose padding it attends to, so — like the official sampler — it generates all 196 frames and
+the first ``length`` are returned. A checkpoint may override this with ``meta["pad_to_max"]``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from omni.control import ControlSpec
+from omni.diffusion import ClassifierFreeDenoiser, GaussianDiffusion, SamplingCancelled, StepInfo, sample
+from omni.guidance import GuidanceConfig, SpatialGuidance
+from omni.motion import skeleton as sk
+from omni.motion.normalization import FeatureNorm, HintNorm
+from omni.motion.representation import TARGET_OFFSETS, features_to_joints
+
+__all__ = ["OmniControlPipeline", "GenerationResult", "GenerationCancelled", "PRESETS", "default_norms"]
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "fast": {"sampler": "ddpm", "steps": 20, "cfg_scale": 2.5, "eta": 0.0, "guidance": "fast"},
+    "default": {"sampler": "ddpm", "steps": 50, "cfg_scale": 2.5, "eta": 0.0, "guidance": "default"},
+    "paper": {"sampler": "ddpm", "steps": 1000, "cfg_scale": 2.5, "eta": 0.0, "guidance": "paper"},
+}
+# overrides accepted by generate(): name -> GuidanceConfig field it sets (None: a sampler setting)
+_OVERRIDES: dict[str, str | None] = {
+    "cfg_scale": None, "sampler": None, "eta": None, "guidance": None,
+    "guidance_rule": "rule", "guidance_iters": "iters_early", "guidance_iters_late": "iters_late",
+    "guidance_late_threshold": "late_threshold", "guidance_lr": "lr", "guidance_strength": "scale",
+    "guidance_tol": "tol", "zero_frame0": "zero_frame0",
+}
+MAX_SAMPLES = 64
+
+
+class GenerationCancelled(RuntimeError):
+    """Raised by :meth:`OmniControlPipeline.generate` when ``progress`` returns ``False``."""
+
+
+@dataclass
+class GenerationResult:
+    """What :meth:`OmniControlPipeline.generate` produced (all arrays numpy).
+
+    joints ``(N, T, 22, 3)`` float32 metres; features ``(N, T, 263)`` un-normalised;
+    target / target_mask ``(T, 22, 3)`` (zeros / False without control);
+    keyframe_errors[i] = ``[{"joint", "frame", "error_m", "axes"}]`` for sample i;
+    metrics[i] = ``{"mean_error_m", "max_error_m", "foot_skating_ratio", "num_keyframes"}``.
+    """
+    joints: np.ndarray
+    features: np.ndarray
+    text: str
+    length: int
+    fps: int
+    control: ControlSpec | None
+    target: np.ndarray
+    target_mask: np.ndarray
+    keyframe_errors: list[list[dict[str, Any]]]
+    metrics: list[dict[str, float | int | None]]
+    settings: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self, indent: int | None = 2) -> str:
+        """Everything except the arrays (joints / features / targets go to .npy files)."""
+        return json.dumps({"text": self.text, "length": self.length, "fps": self.fps,
+                           "num_samples": int(self.joints.shape[0]),
+                           "control": self.control.to_dict() if self.control else None,
+                           "keyframe_errors": self.keyframe_errors, "metrics": self.metrics,
+                           "settings": self.settings}, indent=indent, default=_json_default)
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, (np.integer, np.floating)):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    return str(obj)
+
+
+def default_norms() -> tuple[FeatureNorm, HintNorm]:
+    """Statistics for untrained pipelines when no real ones are available (no ../shared needed).
+
+    Means come from the target skeleton's rest pose standing on the floor at the origin; the
+    feature std takes HumanML3D's per-group values (spec §1.5) and the hint std the pelvis' raw
+    std (0.525, 0.154, 0.926) for every joint. Good enough for decoding random networks at
+    human scale; real checkpoints always carry their own statistics.
+    """
+    pos = np.zeros((sk.NUM_JOINTS, 3))
+    for j in range(1, sk.NUM_JOINTS):
+        pos[j] = pos[sk.PARENTS[j]] + TARGET_OFFSETS[j]
+    pos[:, 1] -= pos[:, 1].min()
+    mean = np.zeros(sk.FEATURE_DIM)
+    mean[sk.ROOT_Y] = pos[0, 1]
+    mean[sk.RIC] = (pos[1:] - pos[0] * np.array([1.0, 0.0, 1.0])).reshape(-1)
+    std = np.zeros(sk.FEATURE_DIM)
+    for (name, sl), value in zip(sk.FEATURE_GROUPS, (0.01283, 0.01693, 0.15377, 0.12224, 0.29969, 0.01947, 0.35593)):
+        std[sl] = value
+    hint_std = np.tile([0.525, 0.154, 0.926], (sk.NUM_JOINTS, 1))
+    return (FeatureNorm(mean.astype(np.float32), std.astype(np.float32)),
+            HintNorm(pos.astype(np.float32), hint_std.astype(np.float32)))
+
+
+def _pick_device(device: str | torch.device | None) -> torch.device:
+    if device is None:
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        return torch.device(device)
+    except (RuntimeError, TypeError) as err:
+        raise ValueError(f"device: {device!r} is not a torch device ({err})") from err
+
+
+class OmniControlPipeline:
+    """Model + statistics + text encoder + samplers. Build with :meth:`from_pretrained` or
+    :meth:`random_init`; call :meth:`generate`."""
+
+    def __init__(self, model: torch.nn.Module, feature_norm: FeatureNorm, hint_norm: HintNorm,
+                 text_encoder: Any, *, device: str | torch.device | None = None,
+                 pad_to_max: bool | None = None, meta: dict | None = None) -> None:
+        self.device = _pick_device(device)
+        self.model = model.to(self.device).eval()
+        self.config = model.config
+        self.feature_norm, self.hint_norm, self.text_encoder = feature_norm, hint_norm, text_encoder
+        if getattr(text_encoder, "dim", self.config.text_dim) != self.config.text_dim:
+            raise ValueError(f"text_encoder: {getattr(text_encoder, 'name', '?')} gives {text_encoder.dim}-d "
+                             f"embeddings but the model expects {self.config.text_dim}")
+        self.pad_to_max = (not self.config.use_padding_mask) if pad_to_max is None else bool(pad_to_max)
+        self.meta = dict(meta or {})
+        self._base_diffusion = GaussianDiffusion(1000, "cosine")
+        self._diffusions: dict[int, GaussianDiffusion] = {}
+        self._text_cache: dict[str, torch.Tensor] = {}
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_pretrained(cls, path: str | Path | None = None, device: str | torch.device | None = None
+                        ) -> "OmniControlPipeline":
+        """Load a checkpoint folder (None → ``omni.checkpoint.DEFAULT_CHECKPOINT_DIR``)."""
+        from omni.checkpoint import DEFAULT_CHECKPOINT_DIR, load_checkpoint
+        from omni.text import shared_text_encoder
+
+        folder = Path(DEFAULT_CHECKPOINT_DIR if path is None else path)
+        if not (folder / "config.json").is_file():
+            hint = (" (the default model is not shipped yet: train one with `python -m omni train`, "
+                    "pass a checkpoint path, or use OmniControlPipeline.random_init())") if path is None else ""
+            raise ValueError(f"checkpoint: no checkpoint folder at {folder}{hint}")
+        dev = _pick_device(device)
+        ckpt = load_checkpoint(folder, device=dev)
+        meta = dict(ckpt.meta or {})
+        return cls(ckpt.model, ckpt.feature_norm, ckpt.hint_norm, shared_text_encoder(ckpt.text_encoder_name),
+                   device=dev, pad_to_max=meta.get("pad_to_max"), meta={**meta, "checkpoint": str(folder)})
+
+    @classmethod
+    def random_init(cls, config: Any = None, text_encoder: str | Any = "minilm",
+                    feature_norm: FeatureNorm | None = None, hint_norm: HintNorm | None = None,
+                    seed: int = 0, device: str | torch.device | None = None) -> "OmniControlPipeline":
+        """An untrained pipeline for tests and benchmarks (``config`` default ``ModelConfig.tiny()``).
+
+        Statistics: the ones passed in, else those of the default checkpoint when it exists,
+        else :func:`default_norms`. The global torch RNG is left untouched.
+        """
+        from omni.checkpoint import DEFAULT_CHECKPOINT_DIR
+        from omni.model import CMDM, ModelConfig
+        from omni.text import shared_text_encoder
+
+        config = ModelConfig.tiny() if config is None else config
+        if isinstance(config, str):
+            config = ModelConfig.preset(config)
+        if (feature_norm is None) != (hint_norm is None):
+            raise ValueError("feature_norm / hint_norm: give both or neither")
+        if feature_norm is None:
+            stats = Path(DEFAULT_CHECKPOINT_DIR)
+            if all((stats / n).is_file() for n in ("Mean.npy", "Std.npy", "Mean_raw.npy", "Std_raw.npy")):
+                feature_norm, hint_norm = FeatureNorm.from_dir(stats), HintNorm.from_dir(stats)
+            else:
+                feature_norm, hint_norm = default_norms()
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            model = CMDM(config)
+        encoder = shared_text_encoder(text_encoder) if isinstance(text_encoder, str) else text_encoder
+        return cls(model, feature_norm, hint_norm, encoder, device=device,
+                   meta={"random_init": True, "seed": seed})
+
+    # ------------------------------------------------------------------ helpers
+    def diffusion(self, steps: int) -> GaussianDiffusion:
+        """The 1000-step cosine diffusion respaced to ``steps`` (cached)."""
+        if steps not in self._diffusions:
+            self._diffusions[steps] = (self._base_diffusion if steps == 1000
+                                       else self._base_diffusion.respace(steps))
+        return self._diffusions[steps]
+
+    def encode_text(self, text: str) -> torch.Tensor:
+        """``[1, D]`` embedding on the pipeline's device (cached per string)."""
+        if text not in self._text_cache:
+            self._text_cache[text] = self.text_encoder.encode([text]).to(self.device)
+        return self._text_cache[text]
+
+    def decode(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalised ``[B, T, 263]`` → joints ``[B, T, 22, 3]`` metres."""
+        return features_to_joints(self.feature_norm.denormalize(x))
+
+    def check_inputs(self, text: Any, control: Any, length: Any, seed: Any, num_samples: Any,
+                     preset: Any, steps: Any, progress: Any, overrides: dict[str, Any]
+                     ) -> tuple[ControlSpec | None, int, dict[str, Any], GuidanceConfig]:
+        """Validate everything up front; returns (control, length, sampler settings, guidance)."""
+        if not isinstance(text, str):
+            raise ValueError(f"text: must be a string, got {type(text).__name__}")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2 ** 63:
+            raise ValueError(f"seed: must be a non-negative integer, got {seed!r}")
+        if isinstance(num_samples, bool) or not isinstance(num_samples, (int, np.integer)) \
+                or not 1 <= num_samples <= MAX_SAMPLES:
+            raise ValueError(f"num_samples: must be an integer in 1..{MAX_SAMPLES}, got {num_samples!r}")
+        if preset not in PRESETS:
+            raise ValueError(f"preset: must be one of {', '.join(PRESETS)}, got {preset!r}")
+        if steps is not None and (isinstance(steps, bool) or not isinstance(steps, (int, np.integer))
+                                  or not 1 <= steps <= 1000):
+            raise ValueError(f"steps: must be an integer in 1..1000, got {steps!r}")
+        if progress is not None and not callable(progress):
+            raise ValueError("progress: must be callable(step, total, preview_joints) or None")
+        unknown = sorted(set(overrides) - set(_OVERRIDES))
+        if unknown:
+            raise ValueError(f"{unknown[0]}: unknown option; expected one of {', '.join(_OVERRIDES)}")
+        spec = None if control is None else ControlSpec.from_json(control)
+        if spec is not None:
+            n = spec.resolve_length(length)
+        else:
+            if length is not None and (isinstance(length, bool) or not isinstance(length, (int, np.integer))):
+                raise ValueError(f"length: must be an integer number of frames, got {length!r}")
+            n = sk.MAX_FRAMES if length is None else int(length)
+            if not sk.MIN_FRAMES <= n <= sk.MAX_FRAMES:
+                raise ValueError(f"length: {n} frames is outside {sk.MIN_FRAMES}..{sk.MAX_FRAMES}")
+        settings = {k: v for k, v in PRESETS[preset].items() if k != "guidance"}
+        if steps is not None:
+            settings["steps"] = int(steps)
+        for key in ("cfg_scale", "sampler", "eta"):
+            if key in overrides:
+                settings[key] = overrides[key]
+        scale = settings["cfg_scale"]
+        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not math.isfinite(scale):
+            raise ValueError(f"cfg_scale: must be a finite number, got {scale!r}")
+        if settings["sampler"] not in ("ddpm", "ddim"):
+            raise ValueError(f"sampler: must be 'ddpm' or 'ddim', got {settings['sampler']!r}")
+        if not isinstance(settings["eta"], (int, float)) or not 0 <= settings["eta"] <= 1:
+            raise ValueError(f"eta: must be in [0, 1], got {settings['eta']!r}")
+        guidance = overrides.get("guidance", PRESETS[preset]["guidance"])
+        if isinstance(guidance, str):
+            guidance = GuidanceConfig.preset(guidance)
+        elif isinstance(guidance, dict):
+            guidance = GuidanceConfig(**guidance)
+        elif guidance is not None and not isinstance(guidance, GuidanceConfig):
+            raise ValueError(f"guidance: must be a preset name, dict, GuidanceConfig or None, got {guidance!r}")
+        changes = {f: overrides[k] for k, f in _OVERRIDES.items() if f and k in overrides}
+        if changes:
+            if guidance is None:
+                raise ValueError(f"{next(iter(changes))}: guidance is disabled (guidance=None)")
+            try:
+                guidance = dataclasses.replace(guidance, **changes)
+            except (TypeError, ValueError) as err:
+                raise ValueError(f"guidance options: {err}") from err
+        return spec, n, settings, guidance
+
+    # ------------------------------------------------------------------ generate
+    def generate(self, text: str, control: Any = None, length: int | None = None, seed: int = 0,
+                 num_samples: int = 1, preset: str = "default", steps: int | None = None,
+                 progress: Callable[[int, int, np.ndarray], bool | None] | None = None,
+                 **overrides: Any) -> GenerationResult:
+        """Generate ``num_samples`` motions of ``text`` under ``control``.
+
+        control: ControlSpec | dict | JSON string | path; length: frames (see module docstring
+        for precedence); steps: overrides the preset's denoising steps; progress(step, total,
+        preview_joints (N, length, 22, 3)) runs once per step, 1-based, and ``False`` cancels
+        (:class:`GenerationCancelled`). overrides: cfg_scale, sampler ('ddpm'|'ddim'), eta,
+        guidance (preset name | dict | GuidanceConfig | None), guidance_rule, guidance_iters,
+        guidance_iters_late, guidance_late_threshold, guidance_lr, guidance_strength (the
+        official numerator 20), guidance_tol, zero_frame0.
+        """
+        spec, n, settings, gcfg = self.check_inputs(text, control, length, seed, num_samples, preset,
+                                                    steps, progress, overrides)
+        t_start = time.perf_counter()
+        dev, nb = self.device, int(num_samples)
+        frames = sk.MAX_FRAMES if self.pad_to_max else n
+        target_np = np.zeros((n, sk.NUM_JOINTS, 3), np.float32)
+        mask_np = np.zeros((n, sk.NUM_JOINTS, 3), bool)
+        if spec is not None:
+            target_np, mask_np = spec.to_targets(n)
+        target = torch.zeros(nb, frames, sk.NUM_JOINTS, 3, device=dev)
+        mask = torch.zeros(nb, frames, sk.NUM_JOINTS, 3, dtype=torch.bool, device=dev)
+        target[:, :n] = torch.from_numpy(target_np).to(dev)
+        mask[:, :n] = torch.from_numpy(mask_np).to(dev)
+        hint = self.hint_norm.normalize(target) * mask
+        frame_mask = None
+        if self.config.use_padding_mask and frames != n:
+            frame_mask = (torch.arange(frames, device=dev) < n).expand(nb, frames)
+        has_text = bool(text.strip())
+        text_emb = self.encode_text(text).expand(nb, -1) if has_text else None
+        # Without text both CFG passes are identical: run only one.
+        cfg_scale = float(settings["cfg_scale"]) if has_text else 1.0
+        denoiser = ClassifierFreeDenoiser(self.model, text_emb, hint, mask, scale=cfg_scale, frame_mask=frame_mask)
+        guide = SpatialGuidance(gcfg, self.feature_norm, self.hint_norm) if gcfg is not None else None
+        use_guide = guide is not None and bool(mask_np.any())
+        diffusion = self.diffusion(settings["steps"])
+
+        def callback(info: StepInfo) -> bool | None:
+            preview = self.decode(info.x0_hat[:, :n]).detach().cpu().numpy()
+            return progress(info.step + 1, info.total, preview)
+
+        generator = torch.Generator(device="cpu").manual_seed(int(seed))  # CPU noise: same on any device
+        try:
+            x0 = sample(denoiser, (nb, frames, self.config.num_features), diffusion,
+                        sampler=settings["sampler"], eta=float(settings["eta"]),
+                        guide_fn=guide.guide_fn(target, mask) if use_guide else None,
+                        guide_on="x_t" if gcfg is not None and gcfg.variable == "x_t" else "mean",
+                        callback=callback if progress is not None else None,
+                        generator=generator, device=dev)
+        except SamplingCancelled as err:
+            raise GenerationCancelled(str(err)) from err
+        with torch.no_grad():
+            features = self.feature_norm.denormalize(x0[:, :n])
+            joints = features_to_joints(features)
+        joints_np = joints.float().cpu().numpy().astype(np.float32)
+        elapsed = time.perf_counter() - t_start
+        kf_errors, metrics = self._control_report(joints_np, target_np, mask_np, spec)
+        settings.update({
+            "preset": preset, "cfg_scale_used": cfg_scale, "seed": int(seed), "num_samples": nb,
+            "length": n, "model_frames": frames, "device": str(dev),
+            "text_encoder": getattr(self.text_encoder, "name", type(self.text_encoder).__name__),
+            "guidance": None if gcfg is None else gcfg.to_dict(), "guidance_applied": use_guide,
+            "guidance_iterations": guide.stats.total_iterations if use_guide else 0,
+            "model": self.config.to_dict() if hasattr(self.config, "to_dict") else str(self.config),
+            "timing": {"total_s": round(elapsed, 4), "per_sample_s": round(elapsed / nb, 4)},
+            **({"checkpoint": self.meta["checkpoint"]} if "checkpoint" in self.meta else {}),
+        })
+        return GenerationResult(joints=joints_np, features=features.float().cpu().numpy().astype(np.float32),
+                                text=text, length=n, fps=sk.FPS, control=spec, target=target_np,
+                                target_mask=mask_np, keyframe_errors=kf_errors, metrics=metrics, settings=settings)
+
+    def generate_batch(self, texts: list[str], hint: torch.Tensor, mask: torch.Tensor,
+                       lengths: Any = None, seed: int = 0, preset: str = "default", steps: int | None = None,
+                       cfg_scale: float | None = None, **overrides: Any) -> torch.Tensor:
+        """Batched generation for evaluation: one text, hint and mask per sample.
+
+        ``hint`` normalised ``[B, T, 22, 3]``, ``mask`` bool ``[B, T, 22, 3]``; ``lengths`` is
+        accepted for the harness' interface but, as in the official evaluation, all ``T`` frames
+        are generated. Returns the *normalised* x0 ``[B, T, 263]`` (no progress, no report).
+        """
+        if not isinstance(texts, (list, tuple)) or not all(isinstance(t, str) for t in texts):
+            raise ValueError("texts: must be a list of strings")
+        if hint.dim() != 4 or hint.shape[0] != len(texts) or tuple(hint.shape[2:]) != (sk.NUM_JOINTS, 3):
+            raise ValueError(f"hint: expected [{len(texts)}, T, 22, 3], got {tuple(hint.shape)}")
+        if mask.shape != hint.shape or mask.dtype != torch.bool:
+            raise ValueError(f"mask: expected a bool tensor of shape {tuple(hint.shape)}")
+        if cfg_scale is not None:
+            overrides["cfg_scale"] = cfg_scale
+        _, _, settings, gcfg = self.check_inputs("", None, None, seed, 1, preset, steps, None, overrides)
+        dev = self.device
+        hint, mask = hint.to(dev), mask.to(dev)
+        emb = self.text_encoder.encode(list(texts)).to(dev)
+        denoiser = ClassifierFreeDenoiser(self.model, emb, hint * mask, mask, scale=float(settings["cfg_scale"]))
+        guide = SpatialGuidance(gcfg, self.feature_norm, self.hint_norm) if gcfg is not None else None
+        guide_fn = guide.guide_fn(guide.targets_from_hint(hint, mask), mask) if guide and bool(mask.any()) else None
+        generator = torch.Generator(device="cpu").manual_seed(int(seed))
+        return sample(denoiser, (hint.shape[0], hint.shape[1], self.config.num_features),
+                      self.diffusion(settings["steps"]), sampler=settings["sampler"], eta=float(settings["eta"]),
+                      guide_fn=guide_fn, guide_on="x_t" if gcfg is not None and gcfg.variable == "x_t" else "mean",
+                      generator=generator, device=dev)
+
+    @staticmethod
+    def _control_report(joints: np.ndarray, target: np.ndarray, mask: np.ndarray, spec: ControlSpec | None
+                        ) -> tuple[list[list[dict[str, Any]]], list[dict[str, Any]]]:
+        """Per-keyframe errors (over the constrained axes) and per-sample summary metrics."""
+        from omni.eval.metrics import foot_skating_ratio
+
+        err = np.linalg.norm((joints - target[None]) * mask[None], axis=-1)   # (N, T, 22)
+        frames, jts = np.nonzero(mask.any(-1))
+        skating = foot_skating_ratio(joints)
+        names = sk.JOINT_NAMES
+        kf_errors, metrics = [], []
+        for i in range(joints.shape[0]):
+            rows = [{"joint": names[j], "frame": int(f), "error_m": float(err[i, f, j]),
+                     "axes": "".join(a for a, m in zip("xyz", mask[f, j]) if m)} for f, j in zip(frames, jts)]
+            e = err[i, frames, jts]
+            kf_errors.append(rows)
+            metrics.append({"mean_error_m": float(e.mean()) if len(e) else None,
+                            "max_error_m": float(e.max()) if len(e) else None,
+                            "foot_skating_ratio": float(skating[i]), "num_keyframes": int(len(e))})
+        return kf_errors, metrics

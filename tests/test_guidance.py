@@ -1,0 +1,201 @@
+"""Spatial guidance (spec §4): the paper preset, step rules, per-axis masks, early exit, and the
+issue's convergence test on a random tiny model (5 pelvis + 3 right-wrist keyframes)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from omni.diffusion import ClassifierFreeDenoiser, GaussianDiffusion, sample
+from omni.guidance import GuidanceConfig, SpatialGuidance, keyframe_errors, training_guidance
+from omni.model import CMDM, ModelConfig
+from omni.pipeline import default_norms
+
+T = 120
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """Small tensors: one intra-op thread is faster, and on the shared 2-core machine two
+    threads spin against other jobs (measured 3 s vs 60 s for the convergence test)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def norms():
+    return default_norms()
+
+
+def _targets(b: int = 1):
+    """5 pelvis + 3 right-wrist keyframes of a walk forward (metres)."""
+    target = torch.zeros(b, T, 22, 3)
+    mask = torch.zeros(b, T, 22, 3, dtype=torch.bool)
+    for f in (20, 45, 70, 95, 119):
+        target[:, f, 0] = torch.tensor([0.3 * np.sin(f / 30), 0.9, 1.0 * f / 20])
+        mask[:, f, 0] = True
+    for f in (30, 60, 100):
+        target[:, f, 21] = torch.tensor([-0.4, 1.3, 1.0 * f / 20 + 0.3])
+        mask[:, f, 21] = True
+    return target, mask
+
+
+@pytest.fixture(scope="module")
+def setup(norms):
+    fn, hn = norms
+    with torch.random.fork_rng():
+        torch.manual_seed(0)
+        model = CMDM(ModelConfig.tiny()).eval()
+        text = torch.randn(1, 384)
+    target, mask = _targets()
+    hint = hn.normalize(target) * mask
+    return model, text, hint, target, mask
+
+
+def test_default_guidance_converges(setup, norms):
+    """The issue's test: 50 respaced steps, CFG 2.5, random tiny model. Sample 0 is guided,
+    sample 1 (same noise, same hint for the network) is not: one batched run gives both."""
+    model, text, hint, target, mask = setup
+    den = ClassifierFreeDenoiser(model, text.expand(2, -1), hint.expand(2, -1, -1, -1),
+                                 mask.expand(2, -1, -1, -1), scale=2.5)
+    g = SpatialGuidance(GuidanceConfig.default(), *norms)
+    guide_mask = torch.cat([mask, torch.zeros_like(mask)])
+    noise = torch.randn(1, T, 263, generator=torch.Generator().manual_seed(0)).expand(2, -1, -1)
+    x = sample(den, (2, T, 263), GaussianDiffusion().respace(50), noise=noise,
+               guide_fn=g.guide_fn(target.expand(2, -1, -1, -1), guide_mask),
+               generator=torch.Generator().manual_seed(1))
+    err = keyframe_errors(g.decode(x), target.expand(2, -1, -1, -1), mask.expand(2, -1, -1, -1))
+    ours, base = err[0][mask[0].any(-1)], err[1][mask[0].any(-1)]
+    print(f"\n50 respaced steps, random tiny model: unguided mean {base.mean():.3f} m; "
+          f"default (L-BFGS) mean {ours.mean():.4f} / max {ours.max():.4f} m, "
+          f"{g.stats.total_iterations} iterations")
+    assert base.mean() > 0.3
+    assert ours.mean() < 0.02 and ours.max() < 0.05
+
+
+def test_better_rules_beat_plain_gradient_steps(norms):
+    """Same start, same 100 iterations at a late step: the official (plain gradient) rule barely
+    moves the root (ill-conditioned), Adam and L-BFGS get close."""
+    torch.manual_seed(4)
+    mu = torch.randn(1, T, 263) * 0.5
+    target, mask = _targets()
+    errs = {}
+    for name, cfg in {"official": GuidanceConfig.paper(),
+                      "adam": GuidanceConfig(rule="adam", lr=0.05, lr_decay=0.1),
+                      "lbfgs": GuidanceConfig(rule="lbfgs")}.items():
+        g = SpatialGuidance(cfg, *norms)
+        errs[name] = float(keyframe_errors(g.decode(g(mu, 5, 1e-4, target, mask, iterations=100)),
+                                           target, mask)[mask.any(-1)].mean())
+    print("\nmean keyframe error after 100 iterations:", errs)
+    assert errs["adam"] < 0.5 * errs["official"]
+    assert errs["lbfgs"] < 0.01 < errs["official"]
+
+
+def test_paper_preset_values():
+    p = GuidanceConfig.paper()
+    assert (p.rule, p.iters_early, p.iters_late, p.late_threshold) == ("official", 10, 500, 10)
+    assert (p.scale, p.min_variance, p.zero_frame0, p.variable, p.tol) == (20.0, 0.01, True, "mu", None)
+    assert p.iterations(9) == 500 and p.iterations(10) == 10
+
+
+def test_official_step_rule(norms):
+    """One official iteration equals μ − 20·max(Σ, 0.01)/V·∇Σ‖·‖ with frame 0 zeroed."""
+    fn, hn = norms
+    torch.manual_seed(1)
+    mu = torch.randn(2, 30, 263) * 0.3
+    target, mask = torch.zeros(2, 30, 22, 3), torch.zeros(2, 30, 22, 3, dtype=torch.bool)
+    mask[0, [0, 5, 9], 0] = True          # sample 0: pelvis 3 keys, wrist 2 -> V = 3
+    mask[0, [4, 8], 21] = True
+    mask[1, 7, 10] = True                 # sample 1: V = 1
+    target[mask] = 0.7
+    for variance, expect in ((1e-4, 0.01), (0.5, 0.5)):
+        g = SpatialGuidance(GuidanceConfig.paper(), fn, hn)
+        out = g(mu, 100, variance, target, mask, iterations=1)
+        x = mu.clone().requires_grad_(True)
+        loss = keyframe_errors(g.decode(x), target, mask).sum()
+        grad, = torch.autograd.grad(loss, x)
+        grad[:, 0] = 0
+        v = torch.tensor([3.0, 1.0]).reshape(2, 1, 1)
+        assert torch.allclose(out, mu - 20 * expect / v * grad, atol=1e-6)
+        assert torch.equal(out[:, 0], mu[:, 0])            # frame 0 untouched
+        assert torch.equal(out[..., 67:], mu[..., 67:])    # only features 0..66 move
+    # the paper variant: min(Σ, 0.01) and the loss normalised by the number of keys
+    g = SpatialGuidance(GuidanceConfig.paper().replace(rule="paper"), fn, hn)
+    out = g(mu, 100, 0.5, target, mask, iterations=1)
+    x = mu.clone().requires_grad_(True)
+    per = keyframe_errors(g.decode(x), target, mask).flatten(1).sum(1) / torch.tensor([5.0, 1.0])
+    grad, = torch.autograd.grad(per.sum(), x)
+    grad[:, 0] = 0
+    assert torch.allclose(out, mu - 20 * 0.01 / torch.tensor([3.0, 1.0]).reshape(2, 1, 1) * grad, atol=1e-6)
+
+
+def test_per_axis_control_moves_only_that_axis(norms):
+    fn, hn = norms
+    torch.manual_seed(2)
+    mu = torch.randn(1, 40, 263) * 0.2
+    g = SpatialGuidance(GuidanceConfig(rule="lbfgs", iters_early=30, zero_frame0=False), fn, hn)
+    before = g.decode(mu)
+    target = before.clone()
+    target[0, 20:30, 15, 1] -= 0.4     # head 40 cm lower (a low ceiling) ...
+    target[0, 20:30, 15, 0] += 0.3     # ... and 30 cm to the side, but only y is constrained
+    mask = torch.zeros(1, 40, 22, 3, dtype=torch.bool)
+    mask[0, 20:30, 15, 1] = True
+    after = g.decode(g(mu, 5, 1e-4, target, mask))
+    err = (after - target)[0, 20:30, 15].abs()
+    assert err[:, 1].max() < 0.01                       # y reached
+    assert (err[:, 0] - 0.3).abs().max() < 0.05          # x not pulled towards its (free) target
+    assert keyframe_errors(after, target, mask).max() < 0.01
+
+
+def test_early_exit_stops(norms):
+    fn, hn = norms
+    mu = torch.zeros(1, 30, 263)
+    g = SpatialGuidance(GuidanceConfig(rule="adam", iters_early=200, tol=0.02), fn, hn)
+    j = g.decode(mu)
+    mask = torch.zeros(1, 30, 22, 3, dtype=torch.bool)
+    mask[0, 10, 21] = True
+    target = j.clone()
+    target[0, 10, 21, 0] += 0.05
+    g(mu, 50, 1e-3, target, mask)
+    assert 0 < g.stats.calls[-1]["iterations"] < 200
+    assert g.stats.calls[-1]["max_error_after"] <= 0.02
+    # already within tolerance: no iteration at all, output unchanged
+    out = g(mu, 50, 1e-3, j, mask)
+    assert g.stats.calls[-1]["iterations"] == 0 and torch.equal(out, mu)
+
+
+def test_no_keyframes_is_a_no_op_and_bad_input(norms):
+    g = SpatialGuidance(GuidanceConfig.paper(), *norms)
+    mu = torch.randn(1, 24, 263)
+    empty = torch.zeros(1, 24, 22, 3, dtype=torch.bool)
+    assert torch.equal(g(mu, 0, 1e-4, torch.zeros(1, 24, 22, 3), empty), mu)
+    with pytest.raises(ValueError, match="mask"):
+        g(mu, 0, 1e-4, torch.zeros(1, 24, 22, 3), empty.float())
+    with pytest.raises(ValueError, match="rule"):
+        GuidanceConfig(rule="sgd")
+    with pytest.raises(ValueError, match="iters_late"):
+        GuidanceConfig(iters_late=-1)
+
+
+def test_training_guidance(norms):
+    fn, hn = norms
+    torch.manual_seed(3)
+    x_t = torch.randn(2, 30, 263) * 0.2
+    mask = torch.zeros(2, 30, 22, 3, dtype=torch.bool)
+    mask[:, [5, 15, 25], 0] = True
+    target = torch.zeros(2, 30, 22, 3)
+    target[:, :, 0] = torch.tensor([0.2, 0.9, 0.5])
+    hint = hn.normalize(target) * mask
+    g = SpatialGuidance(GuidanceConfig(), fn, hn)
+    before = keyframe_errors(g.decode(x_t), target, mask).sum()
+    out = training_guidance(x_t, torch.tensor([10, 500]), hint, mask, fn, hn)
+    after = keyframe_errors(g.decode(out), target, mask).sum()
+    assert after < before and torch.equal(out[:, 0], x_t[:, 0])
+    # one iteration by hand: flat 0.5 * max(Σ, 0.01), no 1/V (t[0] = 10 -> Σ < 0.01 -> 0.01)
+    one = training_guidance(x_t, torch.tensor([10, 500]), hint, mask, fn, hn, iters=(1, 1))
+    x = x_t.clone().requires_grad_(True)
+    grad, = torch.autograd.grad(keyframe_errors(g.decode(x), target, mask).sum(), x)
+    grad[:, 0] = 0
+    assert torch.allclose(one, x_t - 0.5 * 0.01 * grad, atol=1e-6)
