@@ -63,6 +63,9 @@ class TrainConfig:
     seed: int = 0
     text_encoder: str = "minilm"
     progress: bool = True
+    # bf16 autocast: "auto" = on for CUDA only; "on" also on CPU (AMX CPUs: ~1.5x faster steps,
+    # measured 1.17 vs 1.75 s for a small-model batch of 32 x 120 frames on one core); "off".
+    bf16: str = "auto"
 
     def __post_init__(self) -> None:
         self.data, self.out = Path(self.data), Path(self.out)
@@ -76,6 +79,8 @@ class TrainConfig:
             raise ValueError(f"joint_sampling must be one of {JOINT_SAMPLING}, got {self.joint_sampling!r}")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
+        if self.bf16 not in ("auto", "on", "off"):
+            raise ValueError(f"bf16 must be 'auto', 'on' or 'off', got {self.bf16!r}")
         if self.text_encoder not in TEXT_ENCODER_DIMS:
             raise ValueError(f"text_encoder must be one of {sorted(TEXT_ENCODER_DIMS)}, got {self.text_encoder!r}")
         if self.time_limit is not None and self.time_limit <= 0:
@@ -342,7 +347,8 @@ class Trainer:
         if self.guidance is not None:
             x_t = self.guidance(x_t, t, batch["hint"], batch["hint_mask"]).detach()
         model = self.ddp or self.model
-        with torch.autocast("cuda", dtype=torch.bfloat16, enabled=self.device.type == "cuda"):
+        amp = self.cfg.bf16 == "on" or (self.cfg.bf16 == "auto" and self.device.type == "cuda")
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=amp):
             pred = model(x_t, t, self.text(batch["text"]), batch["hint"], batch["hint_mask"], batch["frame_mask"])
         return masked_l2(pred.float(), x0, batch["frame_mask"])
 

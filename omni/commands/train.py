@@ -37,6 +37,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--val-batches", type=int, default=8)
     parser.add_argument("--save-every", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--bf16", default="auto", choices=("auto", "on", "off"),
+                        help="bf16 autocast: auto = CUDA only; on = also on CPU (faster on AMX CPUs)")
     parser.add_argument("--no-progress", action="store_true", help="no tqdm bar")
 
 
@@ -51,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
         init_control_from_base=args.init_control_from_base, resume=args.resume, device=args.device,
         time_limit=args.time_limit, val_every=args.val_every, val_batches=args.val_batches,
         save_every=args.save_every, seed=args.seed, text_encoder=args.text_encoder,
-        progress=not args.no_progress,
+        progress=not args.no_progress, bf16=args.bf16,
     )
     summary = train(config)
     if summary.get("is_main", True):

@@ -1,0 +1,261 @@
+"""Pure conversions between the studio's editors and the control JSON (no gradio here).
+
+Three editors show one control: the keyframe table (a ``gr.Dataframe``), the control JSON box
+(import/export, the ``omni.control`` format) and the sketcher (``static/sketcher.js``). The
+table is the source of truth; the others are converted to and from it here.
+
+Keyframe table: columns ``TABLE_COLUMNS`` = joint, frame, seconds, x, y, z. A blank x/y/z cell
+is a free axis. ``time_unit`` says which of frame / seconds is read (the other is recomputed).
+
+Sketcher value (a JSON string, written by JS, never trusted)::
+
+    {"version": 1, "length": 196, "fps": 20, "active": "pelvis",
+     "joints": {"pelvis": [{"frame": 0, "x": 0.0, "y": 0.9, "z": 0.0}, ...], ...}}
+
+``x``/``y``/``z`` may be ``null`` (free). Python → JS uses the same shape.
+"""
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+from omni.control import AXES, ControlSpec, validate_control
+from omni.motion.skeleton import FPS, JOINT_NAMES, MAX_FRAMES, MIN_FRAMES, joint_index
+
+TABLE_COLUMNS: list[str] = ["joint", "frame", "seconds", "x", "y", "z"]
+MAX_CONTROL_BYTES: int = 512 * 1024   # a dense 196-frame, 22-joint control is ~150 kB
+MAX_KEYFRAMES: int = MAX_FRAMES * len(JOINT_NAMES)
+SKETCH_VERSION: int = 1
+
+
+def seconds_to_frames(seconds: Any, field: str = "length_seconds") -> int:
+    """Motion length in seconds → frames (20 fps), checked against 1.2–9.8 s."""
+    try:
+        s = float(seconds)
+    except (TypeError, ValueError):
+        raise ValueError(f"{field}: {seconds!r} is not a number of seconds") from None
+    if not math.isfinite(s):
+        raise ValueError(f"{field}: must be finite, got {seconds!r}")
+    frames = int(round(s * FPS))
+    if not MIN_FRAMES <= frames <= MAX_FRAMES:
+        raise ValueError(f"{field}: {s:g} s is outside {MIN_FRAMES / FPS:g}–{MAX_FRAMES / FPS:g} s")
+    return frames
+
+
+def _cell_number(value: Any, where: str, optional: bool) -> float | None:
+    if _is_blank(value):
+        if optional:
+            return None
+        raise ValueError(f"{where}: is empty")
+    if isinstance(value, bool):
+        raise ValueError(f"{where}: {value!r} is not a number")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: {value!r} is not a number") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{where}: {value!r} is not finite")
+    return v
+
+
+def _is_blank(value: Any) -> bool:
+    return (value is None or (isinstance(value, str) and not value.strip())
+            or (isinstance(value, float) and math.isnan(value)))
+
+
+def _rows(table: Any) -> list[list[Any]]:
+    """Accept a pandas DataFrame, a gradio Dataframe payload dict or a list of rows."""
+    if table is None:
+        return []
+    if hasattr(table, "values") and hasattr(table, "columns"):
+        return [list(r) for r in table.values.tolist()]
+    if isinstance(table, dict) and "data" in table:
+        return [list(r) for r in table["data"]]
+    if isinstance(table, (list, tuple)):
+        return [list(r) for r in table]
+    raise ValueError(f"keyframes table: unsupported value of type {type(table).__name__}")
+
+
+def table_to_control(table: Any, length: int, time_unit: str = "frame") -> dict[str, Any]:
+    """Keyframe rows → control dict ``{"length", "joints"}``; ValueError naming row and column.
+
+    Blank rows are skipped; a row with a joint but no x/y/z is an error (nothing to control).
+    """
+    if time_unit not in ("frame", "seconds"):
+        raise ValueError(f"time_unit: expected 'frame' or 'seconds', got {time_unit!r}")
+    joints: dict[str, list[dict[str, Any]]] = {}
+    rows = _rows(table)
+    if len(rows) > MAX_KEYFRAMES:
+        raise ValueError(f"keyframes table: {len(rows)} rows is more than the {MAX_KEYFRAMES} allowed")
+    for i, row in enumerate(rows, start=1):
+        row = (row + [None] * 6)[:6]
+        name = "" if row[0] is None else str(row[0]).strip()
+        if all(_is_blank(c) for c in row):
+            continue  # an empty row the user added but did not fill
+        where = f"keyframe row {i}"
+        if not name:
+            raise ValueError(f"{where}, joint: is empty (pick one of the 22 joints)")
+        try:
+            canon = JOINT_NAMES[joint_index(name)]
+        except ValueError as e:
+            raise ValueError(f"{where}, joint: {e}") from None
+        if time_unit == "frame":
+            f = _cell_number(row[1], f"{where}, frame", False)
+        else:
+            f = _cell_number(row[2], f"{where}, seconds", False) * FPS
+        if abs(f - round(f)) > 1e-6 and time_unit == "frame":
+            raise ValueError(f"{where}, frame: {row[1]!r} is not a whole frame number")
+        frame = int(round(f))
+        if not 0 <= frame < length:
+            raise ValueError(f"{where}, {time_unit}: frame {frame} is outside the motion "
+                             f"(0–{length - 1}, i.e. 0–{(length - 1) / FPS:g} s); shorten the time or lengthen the motion")
+        kf: dict[str, Any] = {"frame": frame}
+        for a, axis in enumerate(AXES):
+            v = _cell_number(row[3 + a], f"{where}, {axis}", True)
+            if v is not None:
+                kf[axis] = v
+        if len(kf) == 1:
+            raise ValueError(f"{where}: {canon} at frame {frame} has no x, y or z (type at least one coordinate)")
+        joints.setdefault(canon, []).append(kf)
+    for kfs in joints.values():
+        kfs.sort(key=lambda k: k["frame"])
+    control = {"length": int(length), "joints": joints}
+    errors = validate_control(control) if joints else []
+    if errors:
+        raise ValueError("; ".join(errors))
+    return control
+
+
+def control_to_table(control: dict[str, Any] | ControlSpec | None) -> list[list[Any]]:
+    """Control → keyframe rows (frame and seconds both filled, free axes blank)."""
+    if control is None:
+        return []
+    spec = ControlSpec.from_json(control)
+    rows = []
+    for k in spec.keyframes():
+        x, y, z = k["target"]
+        rows.append([k["joint"], k["frame"], round(k["frame"] / FPS, 3), x, y, z])
+    return rows
+
+
+def parse_control_text(text: Any, length: int | None = None) -> dict[str, Any] | None:
+    """The JSON box / an upload / the API's control string → validated control dict, or None if empty.
+
+    ``length`` (frames) is the studio's motion length; a control without its own length gets it,
+    one with a different length is an error that says which to change.
+    """
+    if text is None:
+        return None
+    if isinstance(text, bytes):
+        text = text.decode("utf-8", errors="replace")
+    if not isinstance(text, str):
+        raise ValueError(f"control: expected a JSON string, got {type(text).__name__}")
+    if len(text.encode("utf-8")) > MAX_CONTROL_BYTES:
+        raise ValueError(f"control: {len(text) // 1024} kB is larger than the {MAX_CONTROL_BYTES // 1024} kB limit")
+    if not text.strip():
+        return None
+    try:
+        obj = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"control: malformed JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
+    if isinstance(obj, dict) and not obj.get("joints") and set(obj) <= {"length", "joints", "text", "meta"}:
+        return None  # {"joints": {}} means "text only"
+    if isinstance(obj, dict) and length is not None and "length" not in obj:
+        obj = {**obj, "length": int(length)}
+    errors = validate_control(obj)
+    if errors:
+        raise ValueError("; ".join(errors))
+    if length is not None and int(obj["length"]) != int(length):
+        raise ValueError(f"control.length: {obj['length']} frames differs from the motion length {length} "
+                         f"frames ({length / FPS:g} s); set the length to {obj['length'] / FPS:g} s or edit the JSON")
+    return ControlSpec.from_json(obj).to_dict()
+
+
+def validation_report(text: Any) -> dict[str, Any]:
+    """``{"ok": bool, "errors": [...]}`` for the /validate_control endpoint; never raises."""
+    if text is None or (isinstance(text, str) and not text.strip()):
+        return {"ok": False, "errors": ["control: is empty (give a JSON object with \"joints\")"]}
+    if not isinstance(text, str):
+        return {"ok": False, "errors": [f"control: expected a JSON string, got {type(text).__name__}"]}
+    if len(text.encode("utf-8")) > MAX_CONTROL_BYTES:
+        return {"ok": False, "errors": [f"control: larger than the {MAX_CONTROL_BYTES // 1024} kB limit"]}
+    try:
+        obj = json.loads(text)
+    except json.JSONDecodeError as e:
+        return {"ok": False, "errors": [f"control: malformed JSON at line {e.lineno}, column {e.colno}: {e.msg}"]}
+    errors = validate_control(obj)
+    return {"ok": not errors, "errors": errors}
+
+
+def control_to_sketch(control: dict[str, Any] | None, length: int, active: str = "pelvis") -> str:
+    """Control → the sketcher's JSON value (see module docstring)."""
+    joints: dict[str, list[dict[str, Any]]] = {}
+    if control:
+        for k in ControlSpec.from_json(control).keyframes():
+            x, y, z = k["target"]
+            joints.setdefault(k["joint"], []).append({"frame": k["frame"], "x": x, "y": y, "z": z})
+    try:
+        active = JOINT_NAMES[joint_index(active)]
+    except ValueError:
+        active = "pelvis"
+    return json.dumps({"version": SKETCH_VERSION, "length": int(length), "fps": FPS,
+                       "active": active, "joints": joints})
+
+
+def parse_sketch(value: Any, length: int) -> tuple[str, dict[str, list[dict[str, Any]]]]:
+    """Sketcher JSON → (active joint, {joint: keyframes}); defensive: the browser is untrusted.
+
+    Points are snapped to whole frames and clipped to the motion; duplicates on one frame keep
+    the last; non-numeric coordinates, unknown joints or oversized payloads raise ValueError.
+    """
+    if not isinstance(value, str) or not value.strip():
+        raise ValueError("sketch: empty value from the sketcher")
+    if len(value) > MAX_CONTROL_BYTES:
+        raise ValueError("sketch: payload is too large")
+    try:
+        obj = json.loads(value)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"sketch: malformed JSON ({e.msg})") from None
+    if not isinstance(obj, dict) or not isinstance(obj.get("joints", {}), dict):
+        raise ValueError("sketch: expected an object with a 'joints' mapping")
+    if obj.get("version", SKETCH_VERSION) != SKETCH_VERSION:
+        raise ValueError(f"sketch.version: expected {SKETCH_VERSION}, got {obj.get('version')!r}")
+    try:
+        active = JOINT_NAMES[joint_index(str(obj.get("active", "pelvis")))]
+    except ValueError as e:
+        raise ValueError(f"sketch.active: {e}") from None
+    out: dict[str, list[dict[str, Any]]] = {}
+    for name, points in obj.get("joints", {}).items():
+        try:
+            canon = JOINT_NAMES[joint_index(str(name))]
+        except ValueError as e:
+            raise ValueError(f"sketch.joints: {e}") from None
+        if not isinstance(points, list):
+            raise ValueError(f"sketch.joints.{canon}: expected a list of points")
+        by_frame: dict[int, dict[str, Any]] = {}
+        for i, p in enumerate(points):
+            if not isinstance(p, dict):
+                raise ValueError(f"sketch.joints.{canon}[{i}]: expected an object")
+            f = _cell_number(p.get("frame"), f"sketch.joints.{canon}[{i}].frame", False)
+            frame = min(max(int(round(f)), 0), length - 1)
+            kf: dict[str, Any] = {"frame": frame}
+            for axis in AXES:
+                v = _cell_number(p.get(axis), f"sketch.joints.{canon}[{i}].{axis}", True)
+                if v is not None:
+                    kf[axis] = round(v, 4)
+            if len(kf) > 1:
+                by_frame[frame] = kf
+        if by_frame:
+            out[canon] = [by_frame[f] for f in sorted(by_frame)]
+    return active, out
+
+
+def sketch_to_control(value: Any, length: int) -> dict[str, Any]:
+    """Sketcher JSON → validated control dict (all joints drawn in the sketcher)."""
+    _, joints = parse_sketch(value, length)
+    control = {"length": int(length), "joints": joints}
+    errors = validate_control(control) if joints else []
+    if errors:
+        raise ValueError("; ".join(errors))
+    return control
