@@ -20,6 +20,14 @@ generating ``length`` frames directly is equivalent to masking a 196-frame tail 
 A model without padding masks (the official one) was trained on sequences zero-padded to 196
 whose padding it attends to, so — like the official sampler — it generates all 196 frames and
 the first ``length`` are returned. A checkpoint may override this with ``meta["pad_to_max"]``.
+:meth:`OmniControlPipeline.generate_batch` follows the same rule per sample: a padding-mask
+model gets a frame mask from ``lengths`` (each sample at its own length, zeros past it).
+
+Ablations (paper Table 3) are overrides of ``generate`` / ``generate_batch``:
+``guidance=None`` (or ``'none'``) drops spatial guidance; ``realism=False`` gives the network a
+zero hint and an all-False hint mask (no realism guidance) while spatial guidance still uses the
+real targets; ``guidance_variable='x_t'`` takes the gradient w.r.t. x_t before the network
+instead of μ_t after it.
 """
 from __future__ import annotations
 
@@ -53,7 +61,8 @@ _OVERRIDES: dict[str, str | None] = {
     "cfg_scale": None, "sampler": None, "eta": None, "guidance": None,
     "guidance_rule": "rule", "guidance_iters": "iters_early", "guidance_iters_late": "iters_late",
     "guidance_late_threshold": "late_threshold", "guidance_lr": "lr", "guidance_strength": "scale",
-    "guidance_tol": "tol", "zero_frame0": "zero_frame0",
+    "guidance_tol": "tol", "guidance_variable": "variable", "zero_frame0": "zero_frame0",
+    "realism": None,
 }
 MAX_SAMPLES = 64
 
@@ -263,7 +272,13 @@ class OmniControlPipeline:
             raise ValueError(f"sampler: must be 'ddpm' or 'ddim', got {settings['sampler']!r}")
         if not isinstance(settings["eta"], (int, float)) or not 0 <= settings["eta"] <= 1:
             raise ValueError(f"eta: must be in [0, 1], got {settings['eta']!r}")
+        realism = overrides.get("realism", True)
+        if not isinstance(realism, (bool, np.bool_)):
+            raise ValueError(f"realism: must be True or False, got {realism!r}")
+        settings["realism"] = bool(realism)
         guidance = overrides.get("guidance", PRESETS[preset]["guidance"])
+        if isinstance(guidance, str) and guidance.lower() == "none":
+            guidance = None
         if isinstance(guidance, str):
             guidance = GuidanceConfig.preset(guidance)
         elif isinstance(guidance, dict):
@@ -273,7 +288,8 @@ class OmniControlPipeline:
         changes = {f: overrides[k] for k, f in _OVERRIDES.items() if f and k in overrides}
         if changes:
             if guidance is None:
-                raise ValueError(f"{next(iter(changes))}: guidance is disabled (guidance=None)")
+                key = next(k for k, f in _OVERRIDES.items() if f and k in overrides)
+                raise ValueError(f"{key}: spatial guidance is disabled (guidance=None)")
             try:
                 guidance = dataclasses.replace(guidance, **changes)
             except (TypeError, ValueError) as err:
@@ -293,7 +309,8 @@ class OmniControlPipeline:
         (:class:`GenerationCancelled`). overrides: cfg_scale, sampler ('ddpm'|'ddim'), eta,
         guidance (preset name | dict | GuidanceConfig | None), guidance_rule, guidance_iters,
         guidance_iters_late, guidance_late_threshold, guidance_lr, guidance_strength (the
-        official numerator 20), guidance_tol, zero_frame0.
+        official numerator 20), guidance_tol, guidance_variable ('mu' | 'x_t'), zero_frame0,
+        realism (False: the network sees no hint; spatial guidance still uses the targets).
         """
         spec, n, settings, gcfg = self.check_inputs(text, control, length, seed, num_samples, preset,
                                                     steps, progress, overrides)
@@ -309,6 +326,7 @@ class OmniControlPipeline:
         target[:, :n] = torch.from_numpy(target_np).to(dev)
         mask[:, :n] = torch.from_numpy(mask_np).to(dev)
         hint = self.hint_norm.normalize(target) * mask
+        model_hint, model_mask = self._realism_inputs(hint, mask, settings["realism"])
         frame_mask = None
         if self.config.use_padding_mask and frames != n:
             frame_mask = (torch.arange(frames, device=dev) < n).expand(nb, frames)
@@ -316,7 +334,8 @@ class OmniControlPipeline:
         text_emb = self.encode_text(text).expand(nb, -1) if has_text else None
         # Without text both CFG passes are identical: run only one.
         cfg_scale = float(settings["cfg_scale"]) if has_text else 1.0
-        denoiser = ClassifierFreeDenoiser(self.model, text_emb, hint, mask, scale=cfg_scale, frame_mask=frame_mask)
+        denoiser = ClassifierFreeDenoiser(self.model, text_emb, model_hint, model_mask, scale=cfg_scale,
+                                          frame_mask=frame_mask)
         guide = SpatialGuidance(gcfg, self.feature_norm, self.hint_norm) if gcfg is not None else None
         use_guide = guide is not None and bool(mask_np.any())
         diffusion = self.diffusion(settings["steps"])
@@ -360,30 +379,80 @@ class OmniControlPipeline:
                        cfg_scale: float | None = None, **overrides: Any) -> torch.Tensor:
         """Batched generation for evaluation: one text, hint and mask per sample.
 
-        ``hint`` normalised ``[B, T, 22, 3]``, ``mask`` bool ``[B, T, 22, 3]``; ``lengths`` is
-        accepted for the harness' interface but, as in the official evaluation, all ``T`` frames
-        are generated. Returns the *normalised* x0 ``[B, T, 263]`` (no progress, no report).
+        ``hint`` normalised ``[B, T, 22, 3]``, ``mask`` bool ``[B, T, 22, 3]``, ``lengths``
+        ``[B]`` ints in 1..T (None → all T). A model with ``config.use_padding_mask`` (and no
+        ``pad_to_max``) generates each sample at its own length: padded frames are masked out of
+        attention and the output is zero past each length, and no keyframe may lie at or beyond
+        a sample's length. The official model (no padding mask) generates all ``T`` frames, as
+        the official evaluation does. ``overrides`` as for :meth:`generate` (``guidance=None``,
+        ``realism=False``, ``guidance_variable='x_t'``, ``guidance_*``, ``sampler``...).
+        Returns the *normalised* x0 ``[B, T, 263]`` (no progress, no report).
         """
         if not isinstance(texts, (list, tuple)) or not all(isinstance(t, str) for t in texts):
             raise ValueError("texts: must be a list of strings")
-        if hint.dim() != 4 or hint.shape[0] != len(texts) or tuple(hint.shape[2:]) != (sk.NUM_JOINTS, 3):
-            raise ValueError(f"hint: expected [{len(texts)}, T, 22, 3], got {tuple(hint.shape)}")
-        if mask.shape != hint.shape or mask.dtype != torch.bool:
+        if not isinstance(hint, torch.Tensor) or hint.dim() != 4 or hint.shape[0] != len(texts) \
+                or tuple(hint.shape[2:]) != (sk.NUM_JOINTS, 3):
+            raise ValueError(f"hint: expected a tensor [{len(texts)}, T, 22, 3], got "
+                             f"{tuple(hint.shape) if isinstance(hint, torch.Tensor) else type(hint).__name__}")
+        if not isinstance(mask, torch.Tensor) or mask.shape != hint.shape or mask.dtype != torch.bool:
             raise ValueError(f"mask: expected a bool tensor of shape {tuple(hint.shape)}")
         if cfg_scale is not None:
             overrides["cfg_scale"] = cfg_scale
         _, _, settings, gcfg = self.check_inputs("", None, None, seed, 1, preset, steps, None, overrides)
+        b, frames = hint.shape[:2]
+        lens = self._check_lengths(lengths, b, frames)
         dev = self.device
         hint, mask = hint.to(dev), mask.to(dev)
+        frame_mask = None
+        if self.generates_per_length:
+            frame_mask = torch.arange(frames, device=dev)[None] < lens.to(dev)[:, None]   # [B, T]
+            late = mask.any((-1, -2)) & ~frame_mask
+            if bool(late.any()):
+                i, f = (int(v) for v in torch.nonzero(late)[0])
+                raise ValueError(f"mask: sample {i} has a keyframe at frame {f}, at or beyond its length "
+                                 f"{int(lens[i])}")
+        model_hint, model_mask = self._realism_inputs(hint * mask, mask, settings["realism"])
         emb = self.text_encoder.encode(list(texts)).to(dev)
-        denoiser = ClassifierFreeDenoiser(self.model, emb, hint * mask, mask, scale=float(settings["cfg_scale"]))
+        denoiser = ClassifierFreeDenoiser(self.model, emb, model_hint, model_mask,
+                                          scale=float(settings["cfg_scale"]), frame_mask=frame_mask)
         guide = SpatialGuidance(gcfg, self.feature_norm, self.hint_norm) if gcfg is not None else None
         guide_fn = guide.guide_fn(guide.targets_from_hint(hint, mask), mask) if guide and bool(mask.any()) else None
         generator = torch.Generator(device="cpu").manual_seed(int(seed))
-        return sample(denoiser, (hint.shape[0], hint.shape[1], self.config.num_features),
-                      self.diffusion(settings["steps"]), sampler=settings["sampler"], eta=float(settings["eta"]),
-                      guide_fn=guide_fn, guide_on="x_t" if gcfg is not None and gcfg.variable == "x_t" else "mean",
-                      generator=generator, device=dev)
+        x0 = sample(denoiser, (b, frames, self.config.num_features),
+                    self.diffusion(settings["steps"]), sampler=settings["sampler"], eta=float(settings["eta"]),
+                    guide_fn=guide_fn, guide_on="x_t" if gcfg is not None and gcfg.variable == "x_t" else "mean",
+                    generator=generator, device=dev)
+        if frame_mask is not None:
+            x0 = x0 * frame_mask[..., None]  # frames past a length were never seen: report zeros
+        return x0
+
+    @property
+    def generates_per_length(self) -> bool:
+        """True when :meth:`generate_batch` generates each sample at its own length."""
+        return bool(self.config.use_padding_mask and not self.pad_to_max)
+
+    @staticmethod
+    def _check_lengths(lengths: Any, batch: int, frames: int) -> torch.Tensor:
+        """``lengths`` (None, sequence or tensor) → long ``[B]`` in 1..T."""
+        if lengths is None:
+            return torch.full((batch,), frames, dtype=torch.long)
+        try:
+            lens = torch.as_tensor(np.asarray(lengths.cpu() if isinstance(lengths, torch.Tensor) else lengths))
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"lengths: must be {batch} integers, got {lengths!r}") from err
+        if lens.dim() != 1 or lens.shape[0] != batch or lens.dtype.is_floating_point or lens.dtype == torch.bool:
+            raise ValueError(f"lengths: expected {batch} integers, got {lengths!r}")
+        if bool(((lens < 1) | (lens > frames)).any()):
+            raise ValueError(f"lengths: every length must be in 1..{frames} (the hint's frames), got {lens.tolist()}")
+        return lens.long()
+
+    @staticmethod
+    def _realism_inputs(hint: torch.Tensor, mask: torch.Tensor, realism: bool
+                        ) -> tuple[torch.Tensor, torch.Tensor]:
+        """What the network's hint branch sees: the hint, or (no realism guidance) nothing at all."""
+        if realism:
+            return hint, mask
+        return torch.zeros_like(hint), torch.zeros_like(mask)
 
     @staticmethod
     def _control_report(joints: np.ndarray, target: np.ndarray, mask: np.ndarray, spec: ControlSpec | None

@@ -3,11 +3,18 @@
 For every setting (a joint — or, with ``cross``, a random non-empty subset of the joints per
 sample — and a density), test items are drawn in a seeded random order (the official loaders
 shuffle), their ground-truth hints are built by ``MotionDataset(mode='eval')``, and the model
-generates all 196 frames (spec §9.11) in batches. Per setting we report the control metrics
-(Traj./Loc. err at 20 and 50 cm, Avg. err), the foot skating ratio over all generated frames,
-and, from the T2M evaluator, FID against the ground-truth embeddings of the whole test split,
-R-precision top-1/2/3, matching score and diversity. The ``Real`` row is ground truth against
-itself: GT motions of the same items (skating over their real length), averaged over settings.
+generates them in batches through ``OmniControlPipeline.generate_batch`` (the only generation
+code; :class:`PipelineGenerator`). Per setting we report the control metrics (Traj./Loc. err at
+20 and 50 cm, Avg. err), the foot skating ratio, generation seconds per sample and, from the
+T2M evaluator, FID against the ground-truth embeddings of the whole test split, R-precision
+top-1/2/3, matching score and diversity. The ``Real`` row is ground truth against itself: GT
+motions of the same items (skating over their real length), averaged over settings.
+
+Frames: the official model generates all 196 frames whatever the GT length (spec §9.11) and
+its skating ratio counts all of them, padded tail included (§9.9). A model with a padding mask
+(ours) generates each sample at its own length, so its skating ratio is computed up to each
+sample's length; control errors and evaluator embeddings use the GT lengths in both cases.
+Table 3 ablations are :data:`ABLATIONS` (pipeline overrides).
 """
 from __future__ import annotations
 
@@ -40,7 +47,8 @@ HEADERS = {"fid": "FID ↓", "r_top1": "R@1 ↑", "r_top2": "R@2 ↑", "r_top3":
            "kps_fail_20cm": "Loc@20 ↓"}
 
 # generate_fn(texts, hint [B,T,22,3] normalised, hint_mask [B,T,22,3] bool, lengths [B], seed)
-#   -> normalised model-space features [B, T, 263] (T = 196 here)
+#   -> normalised model-space features [B, T, 263] (T = 196 here). An optional attribute
+#   ``per_length = True`` says frames past each length were not generated (skating per length).
 GenerateFn = Callable[[list[str], torch.Tensor, torch.Tensor, torch.Tensor, int], torch.Tensor]
 
 
@@ -78,59 +86,82 @@ class EvalConfig:
 
 
 # ----------------------------------------------------------------------------- generation
-def checkpoint_generate_fn(checkpoint: str | Path, preset: str = "default", steps: int | None = None,
-                           cfg_scale: float = 2.5, device: str = "cpu",
-                           guidance_overrides: dict | None = None) -> tuple[GenerateFn, Any, Any]:
-    """A batched generator over a checkpoint folder: (generate_fn, feature_norm, hint_norm).
+# The paper's Table 3 ablations as OmniControlPipeline overrides (see omni.pipeline).
+ABLATIONS: dict[str, dict[str, Any]] = {
+    "full": {},
+    "no_spatial": {"guidance": None},            # realism guidance (the hint branch) only
+    "no_realism": {"realism": False},            # spatial guidance only: the network sees no hint
+    "x_t": {"guidance_variable": "x_t"},         # gradient w.r.t. x_t (before the network), not μ_t
+}
+ABLATION_LABELS = {"full": "Ours (full)", "no_spatial": "w/o spatial guidance",
+                   "no_realism": "w/o realism guidance", "x_t": "gradient w.r.t. x_t"}
 
-    Uses ``OmniControlPipeline`` from ``omni.pipeline`` (its batched ``generate_batch``) when it
-    exists; otherwise composes the public pieces (checkpoint, text encoder, respaced diffusion,
-    text-only classifier-free guidance, spatial guidance with ``preset``). ``guidance_overrides``
-    changes fields of the preset's GuidanceConfig (ablations, fast tests).
+
+def ablation_overrides(name: str) -> dict[str, Any]:
+    """Pipeline overrides of a Table 3 ablation (``full | no_spatial | no_realism | x_t``)."""
+    if name not in ABLATIONS:
+        raise ValueError(f"ablation: must be one of {', '.join(ABLATIONS)}, got {name!r}")
+    return dict(ABLATIONS[name])
+
+
+class PipelineGenerator:
+    """A :data:`GenerateFn` over ``OmniControlPipeline.generate_batch`` with fixed settings.
+
+    All generation of the harness goes through the pipeline. The settings are validated here,
+    before any sample is generated. ``per_length`` tells the harness whether the model generates
+    each sample at its own length (padding-mask models) or all 196 frames (the official model);
+    ``seconds`` / ``samples`` accumulate generation wall time.
     """
-    try:
-        from omni.pipeline import OmniControlPipeline  # type: ignore
-    except ImportError:
-        OmniControlPipeline = None
-    if OmniControlPipeline is not None and hasattr(OmniControlPipeline, "generate_batch") and not guidance_overrides:
-        pipe = OmniControlPipeline.from_pretrained(checkpoint)
 
-        def gen(texts, hint, mask, lengths, seed):
-            return pipe.generate_batch(texts, hint, mask, lengths=lengths, seed=seed, preset=preset,
-                                       steps=steps, cfg_scale=cfg_scale)
-        return gen, pipe.feature_norm, pipe.hint_norm
-    return _pieces_generate_fn(checkpoint, preset, steps, cfg_scale, device, guidance_overrides)
+    def __init__(self, pipe: Any, preset: str = "default", steps: int | None = None,
+                 cfg_scale: float | None = None, **overrides: Any) -> None:
+        self.pipe, self.preset, self.steps, self.cfg_scale = pipe, preset, steps, cfg_scale
+        self.overrides = dict(overrides)
+        check = dict(self.overrides, **({} if cfg_scale is None else {"cfg_scale": cfg_scale}))
+        _, _, self._settings, self._guidance = pipe.check_inputs("", None, None, 0, 1, preset, steps, None, check)
+        self.seconds, self.samples = 0.0, 0
+
+    @property
+    def per_length(self) -> bool:
+        return bool(self.pipe.generates_per_length)
+
+    @property
+    def feature_norm(self):
+        return self.pipe.feature_norm
+
+    @property
+    def hint_norm(self):
+        return self.pipe.hint_norm
+
+    def __call__(self, texts: list[str], hint: torch.Tensor, mask: torch.Tensor, lengths: torch.Tensor,
+                 seed: int) -> torch.Tensor:
+        t0 = time.perf_counter()
+        out = self.pipe.generate_batch(list(texts), hint, mask, lengths=lengths, seed=seed, preset=self.preset,
+                                       steps=self.steps, cfg_scale=self.cfg_scale, **self.overrides)
+        self.seconds += time.perf_counter() - t0
+        self.samples += len(texts)
+        return out
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-able settings actually used (sampler, steps, CFG, guidance config, realism)."""
+        return {"preset": self.preset, **self._settings,
+                "guidance": None if self._guidance is None else self._guidance.to_dict(),
+                "per_length": self.per_length, "device": str(self.pipe.device)}
 
 
-PRESET_STEPS = {"paper": 1000, "default": 50, "fast": 20}  # documented in omni.guidance presets
+def checkpoint_generate_fn(checkpoint: str | Path | None, preset: str = "default", steps: int | None = None,
+                           cfg_scale: float | None = None, device: str | None = "cpu",
+                           overrides: dict[str, Any] | None = None) -> tuple[PipelineGenerator, Any, Any]:
+    """(generate_fn, feature_norm, hint_norm) for a checkpoint folder (None → the shipped model).
 
+    ``overrides`` are ``OmniControlPipeline.generate`` overrides: an ablation's
+    (:func:`ablation_overrides`) and/or ``guidance_rule``, ``guidance_iters``, ``guidance_lr``...
+    """
+    from omni.pipeline import OmniControlPipeline
 
-def _pieces_generate_fn(checkpoint, preset, steps, cfg_scale, device, guidance_overrides=None):
-    from omni.checkpoint import load_checkpoint
-    from omni.diffusion import ClassifierFreeDenoiser, GaussianDiffusion, sample
-    from omni.guidance import GuidanceConfig, SpatialGuidance
-    from omni.text import get_text_encoder
-
-    ckpt = load_checkpoint(checkpoint, device=device)
-    text_encoder = get_text_encoder(ckpt.text_encoder_name)
-    gcfg = GuidanceConfig.preset(preset)
-    if guidance_overrides:
-        gcfg = gcfg.replace(**guidance_overrides)
-    n_steps = int(steps) if steps is not None else PRESET_STEPS[preset]
-    diffusion = GaussianDiffusion(1000, "cosine")
-    if n_steps != diffusion.num_timesteps:
-        diffusion = diffusion.respace(n_steps)
-
-    def gen(texts, hint, mask, lengths, seed):
-        hint, mask = hint.to(device), mask.to(device)
-        guidance = SpatialGuidance(gcfg, ckpt.feature_norm, ckpt.hint_norm)
-        target = guidance.targets_from_hint(hint, mask)
-        text_emb = text_encoder.encode(list(texts), device=device)
-        denoiser = ClassifierFreeDenoiser(ckpt.model, text_emb, hint * mask, mask, scale=cfg_scale)
-        g = torch.Generator(device=device).manual_seed(int(seed))
-        return sample(denoiser, tuple(hint.shape[:2]) + (sk.FEATURE_DIM,), diffusion,
-                      guide_fn=guidance.guide_fn(target, mask), generator=g, device=device)
-    return gen, ckpt.feature_norm, ckpt.hint_norm
+    pipe = OmniControlPipeline.from_pretrained(checkpoint, device=device)
+    gen = PipelineGenerator(pipe, preset, steps, cfg_scale, **(overrides or {}))
+    return gen, pipe.feature_norm, pipe.hint_norm
 
 
 # ----------------------------------------------------------------------------- one setting
@@ -144,12 +175,14 @@ def _cross_subsets(batch: dict, joints: Sequence[int], rng: np.random.Generator)
         batch["hint"][i, :, drop] = 0.0
 
 
-def _collect(items: list[dict], collate_fn: Callable, gen: GenerateFn | None, evaluator: TextMotionEvaluator, tokens: TokenLookup,
+def _collect(items: list[dict], collate_fn: Callable, gen: GenerateFn | None, evaluator: TextMotionEvaluator | None,
+             tokens: TokenLookup | None,
              feature_norm, hint_norm, cfg: EvalConfig, seed: int, cross_joints: Sequence[int] | None,
              rng: np.random.Generator, bar: tqdm | None) -> dict[str, Any]:
     """Run one setting's items in batches; returns per-sample arrays for GT and generated motion."""
     out: dict[str, list] = {k: [] for k in ("gt_motion", "gen_motion", "text", "ctrl_gen", "ctrl_gt",
-                                            "skate_gen", "skate_gt")}
+                                            "skate_gen", "skate_gt", "gen_seconds")}
+    per_length = bool(getattr(gen, "per_length", False))
     for s in range(0, len(items), cfg.batch_size):
         chunk = items[s:s + cfg.batch_size]
         batch = collate_fn(chunk, pad_to=cfg.gen_length, extras=True)
@@ -161,50 +194,66 @@ def _collect(items: list[dict], collate_fn: Callable, gen: GenerateFn | None, ev
         gt_joints = batch["joints"].numpy()
         out["ctrl_gt"].append(metrics.control_metrics_per_sample(gt_joints, target, mask))
         out["skate_gt"].append(metrics.foot_skating_ratio(gt_joints, lengths=lengths.numpy()))
-        out["gt_motion"].append(evaluator.motion_embeddings(gt_raw, lengths))
-        out["text"].append(evaluator.text_embeddings(tokens(batch["text"])))
+        if evaluator is not None:
+            out["gt_motion"].append(evaluator.motion_embeddings(gt_raw, lengths))
+            out["text"].append(evaluator.text_embeddings(tokens(batch["text"])))
         if gen is not None:
-            feats = gen(batch["text"], batch["hint"], batch["hint_mask"], lengths, seed + s)
-            raw = feature_norm.denormalize(feats.detach().float().cpu())
+            t0 = time.perf_counter()
+            feats = gen(batch["text"], batch["hint"], batch["hint_mask"], lengths, seed + s).detach().float().cpu()
+            out["gen_seconds"].append(np.array([time.perf_counter() - t0]))  # after .cpu(): CUDA has finished
+            raw = feature_norm.denormalize(feats)
             joints = features_to_joints(raw).numpy()
             out["ctrl_gen"].append(metrics.control_metrics_per_sample(joints, target, mask))
-            out["skate_gen"].append(metrics.foot_skating_ratio(joints))  # all generated frames
-            out["gen_motion"].append(evaluator.motion_embeddings(raw, lengths))
+            # Official model: all 196 generated frames (spec §6/§9.9). A per-length model never
+            # generated the tail, so its skating is measured up to each sample's length.
+            out["skate_gen"].append(metrics.foot_skating_ratio(joints, lengths=lengths.numpy() if per_length else None))
+            if evaluator is not None:
+                out["gen_motion"].append(evaluator.motion_embeddings(raw, lengths))
         if bar is not None:
             bar.update(len(chunk))
     return {k: np.concatenate(v) for k, v in out.items() if v}
 
 
-def _row(ctrl: np.ndarray, skate: np.ndarray, motion: np.ndarray, text: np.ndarray,
-         ref_stats: tuple[np.ndarray, np.ndarray], cfg: EvalConfig, seed: int) -> dict[str, float]:
-    r = metrics.r_precision(text, motion, top_k=3, batch=cfg.batch_size)
-    n = motion.shape[0]
-    row = {"fid": (metrics.frechet_distance(*metrics.activation_stats(motion), *ref_stats)
-                   if n >= 2 else float("nan")),
-           "r_top1": float(r[0]), "r_top2": float(r[1]), "r_top3": float(r[2]),
-           "matching": metrics.matching_score(text, motion, batch=cfg.batch_size),
-           "diversity": (metrics.diversity(motion, min(cfg.diversity_times, n - 1), seed)
-                         if n >= 2 else float("nan")),
-           "skating": float(skate.mean()), "num_samples": int(n)}
+EVALUATOR_COLUMNS = ("fid", "r_top1", "r_top2", "r_top3", "matching", "diversity")
+
+
+def _row(ctrl: np.ndarray, skate: np.ndarray, motion: np.ndarray | None, text: np.ndarray | None,
+         ref_stats: tuple[np.ndarray, np.ndarray] | None, cfg: EvalConfig, seed: int) -> dict[str, float]:
+    """One table row; the evaluator's columns are NaN when no evaluator was given (motion None)."""
+    n = ctrl.shape[0]
+    row: dict[str, Any] = {k: float("nan") for k in EVALUATOR_COLUMNS}
+    if motion is not None:
+        r = metrics.r_precision(text, motion, top_k=3, batch=cfg.batch_size)
+        row.update({"fid": (metrics.frechet_distance(*metrics.activation_stats(motion), *ref_stats)
+                            if n >= 2 else float("nan")),
+                    "r_top1": float(r[0]), "r_top2": float(r[1]), "r_top3": float(r[2]),
+                    "matching": metrics.matching_score(text, motion, batch=cfg.batch_size),
+                    "diversity": (metrics.diversity(motion, min(cfg.diversity_times, n - 1), seed)
+                                  if n >= 2 else float("nan"))})
+    row.update({"skating": float(skate.mean()), "num_samples": int(n)})
     row.update({k: float(v) for k, v in zip(metrics.CONTROL_METRIC_NAMES, ctrl.mean(axis=0))})
     return row
 
 
 def _average(rows: list[dict[str, float]]) -> dict[str, float]:
-    return {k: float(np.mean([r[k] for r in rows])) for k in COLUMNS} | {
+    keys = COLUMNS + (("sec_per_sample",) if all("sec_per_sample" in r for r in rows) else ())
+    return {k: float(np.mean([r[k] for r in rows])) for k in keys} | {
         "num_samples": int(sum(r["num_samples"] for r in rows))}
 
 
 # ----------------------------------------------------------------------------- whole run
-def run_evaluation(data: str | Path, evaluator: TextMotionEvaluator, gen: GenerateFn | None,
+def run_evaluation(data: str | Path, evaluator: TextMotionEvaluator | None, gen: GenerateFn | None,
                    feature_norm, hint_norm, cfg: EvalConfig, progress: bool = True) -> dict[str, Any]:
     """Evaluate ``gen`` on every setting of ``cfg``; ``gen=None`` evaluates ground truth only.
+
+    ``evaluator=None`` skips FID, R-precision, matching and diversity (NaN in the rows): control
+    errors, skating and timing only (the trade-off benchmark).
 
     Returns ``{"rows": [{joint, density, **metrics}], "per_joint": {...}, "average": {...},
     "real": {...}, "config": ..., "seconds": ...}``.
     """
     t0 = time.time()
-    tokens = TokenLookup(caption_tokens(data))
+    tokens = TokenLookup(caption_tokens(data)) if evaluator is not None else None
     joint_ids = [sk.joint_index(j) for j in cfg.joints]
 
     def dataset(joints, density, seed):
@@ -213,15 +262,19 @@ def run_evaluation(data: str | Path, evaluator: TextMotionEvaluator, gen: Genera
 
     # Reference GT embeddings: the whole test split (official gt_loader), its own seed.
     ref_ds = dataset(joint_ids[:1], 100, cfg.seed + 1)
-    ref_items = [ref_ds[i] for i in range(len(ref_ds))]
+    ref_items = [ref_ds[i] for i in range(len(ref_ds))] if evaluator is not None else []
     rng = np.random.default_rng(cfg.seed)
     settings = cfg.settings()
     n_per = min(cfg.num_samples, len(ref_ds))
-    bar = tqdm(total=len(ref_items) + n_per * len(settings), desc="evaluate", unit="sample", disable=not progress)
-    ref = _collect(ref_items, ref_ds.collate, None, evaluator, tokens, feature_norm, hint_norm, cfg, cfg.seed, None, rng, bar)
-    if ref["gt_motion"].shape[0] < 2:
-        raise ValueError(f"data: the test split of {data} needs at least 2 motions for FID, got {len(ref_items)}")
-    ref_stats = metrics.activation_stats(ref["gt_motion"])
+    n_ref = len(ref_items)
+    bar = tqdm(total=n_ref + n_per * len(settings), desc="evaluate", unit="sample", disable=not progress)
+    ref_stats = None
+    if evaluator is not None:
+        if len(ref_items) < 2:
+            raise ValueError(f"data: the test split of {data} needs at least 2 motions for FID, got {len(ref_items)}")
+        ref = _collect(ref_items, ref_ds.collate, None, evaluator, tokens, feature_norm, hint_norm, cfg, cfg.seed,
+                       None, rng, bar)
+        ref_stats = metrics.activation_stats(ref["gt_motion"])
 
     rows, real_rows = [], []
     for k, (label, density) in enumerate(settings):
@@ -231,17 +284,19 @@ def run_evaluation(data: str | Path, evaluator: TextMotionEvaluator, gen: Genera
         items = [ds[int(i)] for i in order]
         res = _collect(items, ds.collate, gen, evaluator, tokens, feature_norm, hint_norm, cfg, cfg.seed + 1000 * k,
                        joint_ids if cross else None, rng, bar)
-        real_rows.append(_row(res["ctrl_gt"], res["skate_gt"], res["gt_motion"], res["text"], ref_stats, cfg,
-                              cfg.seed))
+        real_rows.append(_row(res["ctrl_gt"], res["skate_gt"], res.get("gt_motion"), res.get("text"), ref_stats,
+                              cfg, cfg.seed))
         if gen is not None:
-            rows.append({"joint": label, "density": density,
-                         **_row(res["ctrl_gen"], res["skate_gen"], res["gen_motion"], res["text"], ref_stats,
-                                cfg, cfg.seed)})
+            row = _row(res["ctrl_gen"], res["skate_gen"], res.get("gen_motion"), res.get("text"), ref_stats, cfg,
+                       cfg.seed)
+            row["sec_per_sample"] = float(res["gen_seconds"].sum() / row["num_samples"])
+            rows.append({"joint": label, "density": density, **row})
     bar.close()
     per_joint = {lab: _average([r for r in rows if r["joint"] == lab]) for lab in dict.fromkeys(
         r["joint"] for r in rows)}
     return {"rows": rows, "per_joint": per_joint, "average": _average(rows) if rows else None,
-            "real": _average(real_rows), "test_size": len(ref_items),
+            "real": _average(real_rows), "test_size": len(ref_ds),
+            "skating_frames": ("per sample length" if getattr(gen, "per_length", False) else "all generated frames"),
             "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()},
             "seconds": time.time() - t0}
 
@@ -269,8 +324,19 @@ def to_markdown(result: dict[str, Any], title: str = "Evaluation") -> str:
               f"batch {cfg['batch_size']}, seed {cfg['seed']}; {result['seconds']:.0f} s. "
               "Traj./Loc. err at 50 cm are the paper's; @20 at 20 cm. Density 1/2/5 = keyframes, "
               "25/100 = % of frames."]
-    if cfg.get("extra"):
-        lines.append("Settings: " + ", ".join(f"{k}={v}" for k, v in cfg["extra"].items()))
+    if result.get("skating_frames") == "per sample length":
+        lines.append("This model generates each sample at its own length, so its skating ratio is measured up to "
+                     "that length (the official rule, all 196 frames, applies to models that always generate 196).")
+    extra = cfg.get("extra") or {}
+    if extra:
+        lines.append("Settings: " + ", ".join(f"{k}={v}" for k, v in extra.items() if not isinstance(v, dict)))
+    g = extra.get("guidance")
+    if isinstance(g, dict):
+        lines.append(f"Spatial guidance: rule {g['rule']}, K_e {g['iters_early']}, K_l {g['iters_late']}, "
+                     f"T_s {g['late_threshold']}, lr {g['lr']}, tol {g['tol']}, on {g['variable']}.")
+    if result["average"] and "sec_per_sample" in result["average"]:
+        lines.append(f"Generation: {result['average']['sec_per_sample']:.3f} s per sample (batched, "
+                     f"batch {cfg['batch_size']}).")
     return "\n".join(lines) + "\n"
 
 
@@ -282,3 +348,37 @@ def write_results(result: dict[str, Any], out: str | Path, title: str = "Evaluat
     js.write_text(json.dumps(result, indent=1))
     md.write_text(to_markdown(result, title))
     return js, md
+
+
+def machine_info(device: str | torch.device = "cpu") -> dict[str, Any]:
+    """Where a measurement ran: CPU model, cores, torch threads, torch version and the GPU if any."""
+    import os
+    import platform
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    info = {"device": str(device), "cpu": cpu, "cpu_cores": os.cpu_count(), "torch_threads": torch.get_num_threads(),
+            "torch": torch.__version__}
+    if torch.device(device).type == "cuda" and torch.cuda.is_available():
+        info["gpu"] = torch.cuda.get_device_name(torch.device(device))
+    return info
+
+
+def describe_machine(info: dict[str, Any]) -> str:
+    """One Markdown line for :func:`machine_info`."""
+    gpu = f", GPU {info['gpu']}" if "gpu" in info else ""
+    return (f"Hardware: {info['cpu']} ({info['cpu_cores']} cores visible), torch {info['torch']} with "
+            f"{info['torch_threads']} thread(s), device {info['device']}{gpu}.")
+
+
+def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
+    """Markdown table lines; floats through the harness' number format."""
+    cell = lambda v: _fmt(v) if isinstance(v, float) else str(v)
+    return (["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
+            + ["| " + " | ".join(cell(v) for v in r) + " |" for r in rows])
