@@ -1,7 +1,8 @@
 """Headless chromium drives the studio: sketch a path, generate, see the 3D view and the metrics.
 
 Needs Debian's chromium (``apt-get install -y chromium``) and Playwright for Python; no browser
-download (PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1). Saves docs/screenshot.png for the README.
+download (PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1). Saves a full-page screenshot to $OMNI_SCREENSHOT (e.g. docs/screenshot.png for the README)
+when that is set, else into the test's tmp dir, so a test run never edits tracked files.
 """
 from __future__ import annotations
 
@@ -11,13 +12,11 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT
 from test_app import studio
 
 CHROMIUM = Path("/usr/bin/chromium")
 ARGS = ["--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
         "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"]
-SCREENSHOT = ROOT / "docs" / "screenshot.png"
 
 pytestmark = pytest.mark.skipif(not CHROMIUM.exists(), reason="chromium not installed: apt-get install -y chromium")
 
@@ -44,7 +43,7 @@ def table_rows(pg, joint: str, table: str = "#omni-table") -> int:
     return [line.strip() for line in pg.locator(table).inner_text().splitlines()].count(joint)
 
 
-def test_sketch_generate_and_view(page) -> None:
+def test_sketch_generate_and_view(page, tmp_path) -> None:
     from playwright.sync_api import expect
 
     pg = page
@@ -78,9 +77,9 @@ def test_sketch_generate_and_view(page) -> None:
     for name in ("motion_1.glb", "motion_1.bvh", "joints.npy", "control.json", "metrics.json"):
         assert name in downloads, downloads
     pg.wait_for_timeout(4000)  # let the viewer draw a few frames of the animation for the picture
-    SCREENSHOT.parent.mkdir(exist_ok=True)
-    pg.screenshot(path=str(SCREENSHOT), full_page=True)
-    assert SCREENSHOT.stat().st_size > 50_000
+    screenshot = Path(os.environ.get("OMNI_SCREENSHOT") or tmp_path / "studio.png")
+    pg.screenshot(path=str(screenshot), full_page=True)
+    assert screenshot.stat().st_size > 50_000
     assert not pg.errors, pg.errors
 
 
