@@ -12,6 +12,7 @@ same vector the model's ``mask_cond`` produces. Results are cached per string (L
 from __future__ import annotations
 
 import os
+from abc import ABC, abstractmethod
 from collections import OrderedDict
 from pathlib import Path
 from typing import Protocol, runtime_checkable
@@ -36,7 +37,7 @@ class TextEncoder(Protocol):
         ...
 
 
-class _CachedEncoder:
+class _CachedEncoder(ABC):
     """Shared logic: input validation, empty-string handling and the per-string LRU cache."""
 
     name: str = ""
@@ -49,8 +50,9 @@ class _CachedEncoder:
         self._cache: OrderedDict[str, Tensor] = OrderedDict()
         self.num_encoded = 0  # strings actually sent through the network (cache misses)
 
-    def _encode_batch(self, texts: list[str]) -> Tensor:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abstractmethod
+    def _encode_batch(self, texts: list[str]) -> Tensor:
+        """Encode non-empty, uncached strings -> float32 [B, dim] on the CPU."""
 
     def encode(self, texts: list[str], device: str | torch.device = "cpu") -> Tensor:
         """texts (B strings) -> float32 [B, dim] on ``device``; '' -> zeros."""
