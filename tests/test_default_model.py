@@ -1,0 +1,40 @@
+"""The shipped default checkpoint: it loads with no argument and meets its keyframes."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from omni.checkpoint import DEFAULT_CHECKPOINT_DIR
+from omni.pipeline import OmniControlPipeline
+
+
+@pytest.fixture(scope="module")
+def pipe():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield OmniControlPipeline.from_pretrained()
+    torch.set_num_threads(threads)
+
+
+def test_default_checkpoint_is_shipped_with_a_model_card():
+    for name in ("config.json", "model.safetensors", "Mean.npy", "Std.npy", "Mean_raw.npy", "Std_raw.npy",
+                 "MODEL_CARD.md"):
+        assert (DEFAULT_CHECKPOINT_DIR / name).is_file(), name
+    card = (DEFAULT_CHECKPOINT_DIR / "MODEL_CARD.md").read_text()
+    assert "CC BY-NC 4.0" in card and "non-commercial" in card.lower()
+
+
+def test_default_model_generates_a_short_motion_that_meets_its_keyframes(pipe):
+    control = {"length": 60, "joints": {"pelvis": [[0, 0, 0.9, 0], [30, 0.0, 0.9, 0.8], [59, 0.0, 0.9, 1.6]],
+                                         "right_wrist": [{"frame": 40, "y": 1.5}]}}
+    res = pipe.generate("a person walks forward and raises the right hand", control=control, seed=0,
+                        preset="default")
+    assert res.joints.shape == (1, 60, 22, 3)
+    assert np.isfinite(res.joints).all()
+    assert res.metrics[0]["num_keyframes"] == 4
+    assert res.metrics[0]["max_error_m"] < 0.05, res.keyframe_errors[0]
+    # a plausible body: the head is above the pelvis, the feet near the floor
+    head, pelvis = res.joints[0, :, 15, 1], res.joints[0, :, 0, 1]
+    assert (head > pelvis + 0.3).all()
+    assert res.joints[0, :, [10, 11], 1].min() > -0.15
