@@ -1,0 +1,61 @@
+"""Take the README screenshot: the studio on the shipped default model after one run.
+
+    .venv/bin/python scripts/screenshot.py [--out docs/screenshot.png] [--preset happy_walk]
+
+Starts the studio in-process on a free port, loads a gallery preset, generates with the
+``default`` quality preset and saves a full-page PNG (Debian chromium, no browser download).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import sys
+from pathlib import Path
+
+os.environ.setdefault("GRADIO_ANALYTICS_ENABLED", "False")
+os.environ.setdefault("PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD", "1")
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+ARGS = ["--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "screenshot.png")
+    ap.add_argument("--preset", default="walk_to_chair_sit", help="examples/<name>.json")
+    args = ap.parse_args()
+    from playwright.sync_api import expect, sync_playwright
+
+    import app
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    demo = app.create_app(app.load_pipeline())
+    app.launch(demo, port=port, prevent_thread_lock=True)
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path="/usr/bin/chromium", args=ARGS)
+        pg = browser.new_page(viewport={"width": 1360, "height": 900})
+        pg.goto(f"http://127.0.0.1:{port}/")
+        pg.wait_for_selector("#omni-sketcher canvas.sk-top", timeout=60_000)
+        pg.locator(f"#preset-{args.preset}").click()
+        expect(pg.locator("#omni-control-status")).to_contain_text("keyframe", timeout=15_000)
+        pg.locator("#omni-preset label").filter(has_text="default").first.click()
+        pg.locator("#omni-generate").click()
+        expect(pg.locator("#omni-progress")).to_contain_text("done", timeout=300_000)
+        pg.locator("#omni-model-1").scroll_into_view_if_needed()
+        pg.wait_for_selector("#omni-model-1 canvas", timeout=60_000)
+        pg.wait_for_timeout(5000)  # let the viewer draw the animation
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        pg.screenshot(path=str(args.out), full_page=True)
+        browser.close()
+    demo.close()
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
