@@ -192,12 +192,20 @@ class SpatialGuidance:
             raise ValueError(f"config must be a GuidanceConfig, got {type(config).__name__}")
         self.config, self.feature_norm, self.hint_norm = config, feature_norm, hint_norm
         self.stats = GuidanceStats()
+        # decode() runs once per guidance iteration (thousands per sample): keep the
+        # de-normalisation tensors per (device, dtype) instead of re-uploading them each time.
+        self._feature_stats: dict[tuple[torch.device, torch.dtype], tuple[torch.Tensor, torch.Tensor]] = {}
 
     # ------------------------------------------------------------------ pieces
     def decode(self, mu: torch.Tensor) -> torch.Tensor:
         """Normalised ``[B, T, 263]`` → joints ``[B, T, 22, 3]`` metres (differentiable)."""
-        mean, std = _stats_tensors(self.feature_norm, "feature_norm", mu.device, mu.dtype)
-        return features_to_joints(mu * std + mean)
+        key = (mu.device, mu.dtype)
+        if key not in self._feature_stats:
+            self._feature_stats[key] = _stats_tensors(self.feature_norm, "feature_norm", mu.device, mu.dtype)
+        mean, std = self._feature_stats[key]
+        # No finiteness check in the hot loop: it forces a device sync per iteration, and a
+        # non-finite μ would show up in the keyframe errors the sampler reports anyway.
+        return features_to_joints(mu * std + mean, check_finite=False)
 
     def targets_from_hint(self, hint: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """Normalised hint ``[B, T, 22, 3]`` → metres, zero where ``mask`` is False."""
