@@ -248,8 +248,9 @@ def test_unmappable_skeleton_explains_joint_map(tmp_path: Path, mocap_dir: Path)
     with pytest.raises(ValueError) as info:
         load_bvh_joints(path)
     msg = str(info.value)
-    assert "t.bvh" in msg and "unmapped" in msg and "pelvis" in msg and "root, child" in msg
-    assert "joint_map" in msg and "JSON" in msg and "lerp" in msg
+    assert "t.bvh" in msg and "cannot map this skeleton" in msg and "root, child" in msg
+    assert "topology fallback failed" in msg and "only 1 end" in msg
+    assert "joint_map" in msg and "JSON" in msg and "lerp" in msg and "pelvis" in msg
     cmu = mocap_dir / CMU.format("02_01")
     with pytest.raises(ValueError, match="source joints not in the file: .*Hips"):
         load_bvh_joints(cmu, joint_map=BANDAI_MAP)
