@@ -50,6 +50,12 @@ class ModelConfig:
     cond_mask_prob: float = 0.1
     init_control_from_base: bool = False  # the paper's init (A.2); the released code leaves it random
     use_padding_mask: bool = False  # official: padded frames attend and are attended to
+    # Per-word text tokens (ours, beyond the paper): 0 = the official layout (one pooled sentence
+    # vector in the condition token). N > 0 also feeds the encoder's first N token states as extra
+    # transformer tokens after the condition token, so words the pooled vector nearly erases
+    # ("left" / "right": pooled cosine 0.98) stay apart. text_emb is then [B, 1 + N, text_dim]:
+    # row 0 the pooled vector, rows 1.. the token states, all-zero rows = padding / no text.
+    text_tokens: int = 0
 
     def __post_init__(self) -> None:
         for name in ("latent_dim", "num_layers", "num_heads", "ff_size", "text_dim",
@@ -68,6 +74,8 @@ class ModelConfig:
             raise ValueError(f"ModelConfig.cond_mask_prob must be in [0, 1], got {self.cond_mask_prob}")
         if self.activation not in _ACTIVATIONS:
             raise ValueError(f"ModelConfig.activation must be one of {sorted(_ACTIVATIONS)}, got {self.activation!r}")
+        if isinstance(self.text_tokens, bool) or not isinstance(self.text_tokens, int) or not 0 <= self.text_tokens <= 64:
+            raise ValueError(f"ModelConfig.text_tokens must be an int in 0..64, got {self.text_tokens!r}")
         if self.max_frames >= PE_MAX_LEN:
             raise ValueError(f"ModelConfig.max_frames must be < {PE_MAX_LEN}, got {self.max_frames}")
 
@@ -281,6 +289,11 @@ class CMDM(nn.Module):
         self.zero_convs = nn.ModuleList([_zero_module(nn.Linear(d, d)) for _ in range(config.num_layers)])
         self.c_embed_timestep = TimestepEmbedder(d, self.sequence_pos_encoder)  # reads the MAIN pe
         self.c_embed_text = nn.Linear(config.text_dim, d)
+        if config.text_tokens:  # word tokens: a projection and a learned position per branch
+            self.embed_text_tokens = nn.Linear(config.text_dim, d)
+            self.text_token_pos = nn.Parameter(torch.randn(config.text_tokens, d) * 0.02)
+            self.c_embed_text_tokens = nn.Linear(config.text_dim, d)
+            self.c_text_token_pos = nn.Parameter(torch.randn(config.text_tokens, d) * 0.02)
         if config.init_control_from_base:
             self.init_control_from_base()
 
@@ -295,6 +308,9 @@ class CMDM(nn.Module):
         self.c_seqTransEncoder.load_state_dict(self.seqTransEncoder.state_dict())
         self.c_embed_timestep.time_embed.load_state_dict(self.embed_timestep.time_embed.state_dict())
         self.c_embed_text.load_state_dict(self.embed_text.state_dict())
+        if self.config.text_tokens:
+            self.c_embed_text_tokens.load_state_dict(self.embed_text_tokens.state_dict())
+            self.c_text_token_pos.copy_(self.text_token_pos)
 
     def load_weights(self, state_dict: dict[str, Tensor], source: str = "state_dict") -> None:
         """Strictly load ``state_dict``; the deterministic ``pe`` buffers may be absent."""
@@ -320,12 +336,18 @@ class CMDM(nn.Module):
         return {k: v for k, v in self.state_dict().items() if k not in PE_BUFFER_KEYS}
 
     # -- forward ---------------------------------------------------------------------------
-    def _mask_text(self, text_emb: Tensor, uncond: Tensor) -> Tensor:
-        """Zero the text of ``uncond`` samples and, in training, of a Bernoulli(p) draw (mask_cond)."""
+    def _keep_text(self, uncond: Tensor) -> Tensor:
+        """bool [B]: text kept. ``uncond`` samples drop it and, in training, a Bernoulli(p) draw
+        (official ``mask_cond``; each branch draws its own)."""
         keep = ~uncond
         if self.training and self.config.cond_mask_prob > 0:
             keep = keep & (torch.rand(keep.shape, device=keep.device) >= self.config.cond_mask_prob)
-        return text_emb * keep.unsqueeze(-1).to(text_emb.dtype)
+        return keep
+
+    def _text_tokens(self, tokens: Tensor, keep: Tensor, proj: nn.Linear, pos: Tensor) -> tuple[Tensor, Tensor]:
+        """Token states [B, N, D] -> (tokens [B, N, d], valid bool [B, N]); dropped text = no tokens."""
+        valid = (tokens != 0).any(-1) & keep.unsqueeze(-1)
+        return proj(tokens) + pos.to(tokens.dtype), valid
 
     def forward(
         self,
@@ -342,7 +364,8 @@ class CMDM(nn.Module):
         Args:
             x_t: noisy normalised features [B, T, 263].
             t: diffusion steps [B] long (a scalar is broadcast).
-            text_emb: [B, text_dim] float, or None (= unconditional for every sample).
+            text_emb: [B, text_dim] float (or [B, 1 + text_tokens, text_dim] with word tokens),
+                or None (= unconditional for every sample).
             hint: normalised joint targets [B, T, 22, 3] or None (no control).
             hint_mask: bool [B, T, 22, 3], True where controlled; required when hint is given.
             frame_mask: bool [B, T] (True = real frame); used only with ``use_padding_mask``.
@@ -356,14 +379,16 @@ class CMDM(nn.Module):
         t = t.to(device).long().expand(b) if t.dim() == 0 else t.to(device).long()
         uncond = torch.as_tensor(uncond, dtype=torch.bool, device=device).expand(b)
         if text_emb is None:
-            text_emb = torch.zeros(b, cfg.text_dim, device=device, dtype=dtype)
+            shape = (b, 1 + cfg.text_tokens, cfg.text_dim) if cfg.text_tokens else (b, cfg.text_dim)
+            text_emb = torch.zeros(shape, device=device, dtype=dtype)
             uncond = torch.ones(b, dtype=torch.bool, device=device)
         text_emb = text_emb.to(device=device, dtype=dtype)
+        pooled, tokens = (text_emb[:, 0], text_emb[:, 1:]) if cfg.text_tokens else (text_emb, None)
+        keep_c, keep = self._keep_text(uncond), self._keep_text(uncond)
 
-        attn_mask = None
-        if cfg.use_padding_mask and frame_mask is not None:
-            keys = torch.cat([torch.ones(b, 1, dtype=torch.bool, device=device), frame_mask.to(device)], 1)
-            attn_mask = keys[:, None, None, :]  # the condition token is always a valid key
+        frames_valid = (frame_mask.to(device) if cfg.use_padding_mask and frame_mask is not None
+                        else torch.ones(b, n, dtype=torch.bool, device=device))
+        cond_valid = torch.ones(b, 1, dtype=torch.bool, device=device)  # always a valid key
 
         # Control branch input (realism guidance).
         xc = self.c_input_process(x_t)
@@ -372,17 +397,28 @@ class CMDM(nn.Module):
             hint_in = (hint.to(dtype) * mask).reshape(b, n, -1)
             frame_has_hint = mask.any(dim=(-1, -2)).unsqueeze(-1).to(dtype)  # [B, T, 1]
             xc = xc + self.input_hint_block(hint_in) * frame_has_hint
-        emb_c = self.c_embed_timestep(t) + self.c_embed_text(self._mask_text(text_emb, uncond))
+        emb_c = self.c_embed_timestep(t) + self.c_embed_text(pooled * keep_c.unsqueeze(-1).to(dtype))
         c = self.c_sequence_pos_encoder(torch.cat([emb_c.unsqueeze(1), xc], 1))
 
         # Main branch; the two stacks run interleaved so no layer outputs are stored.
-        emb = self.embed_timestep(t) + self.embed_text(self._mask_text(text_emb, uncond))
+        emb = self.embed_timestep(t) + self.embed_text(pooled * keep.unsqueeze(-1).to(dtype))
         s = self.sequence_pos_encoder(torch.cat([emb.unsqueeze(1), self.input_process(x_t)], 1))
+
+        if tokens is not None:  # word tokens go after the condition token; frames keep their pe
+            tok_c, valid_c = self._text_tokens(tokens, keep_c, self.c_embed_text_tokens, self.c_text_token_pos)
+            tok, valid = self._text_tokens(tokens, keep, self.embed_text_tokens, self.text_token_pos)
+            c = torch.cat([c[:, :1], tok_c, c[:, 1:]], 1)
+            s = torch.cat([s[:, :1], tok, s[:, 1:]], 1)
+            c_mask = torch.cat([cond_valid, valid_c, frames_valid], 1)[:, None, None, :]
+            s_mask = torch.cat([cond_valid, valid, frames_valid], 1)[:, None, None, :]
+        else:
+            s_mask = c_mask = (torch.cat([cond_valid, frames_valid], 1)[:, None, None, :]
+                               if cfg.use_padding_mask and frame_mask is not None else None)
         for layer, c_layer, zero_conv in zip(self.seqTransEncoder.layers, self.c_seqTransEncoder.layers,
                                              self.zero_convs):
-            c = c_layer(c, attn_mask)
-            s = layer(s, attn_mask) + zero_conv(c)
-        return self.output_process(s[:, 1:])
+            c = c_layer(c, c_mask)
+            s = layer(s, s_mask) + zero_conv(c)
+        return self.output_process(s[:, s.shape[1] - n:])
 
     def _check_inputs(self, x_t: Tensor, t: Tensor, text_emb: Tensor | None, hint: Tensor | None,
                       hint_mask: Tensor | None, frame_mask: Tensor | None) -> tuple[int, int]:
@@ -398,8 +434,9 @@ class CMDM(nn.Module):
                              f"{tuple(t.shape) if isinstance(t, Tensor) else type(t).__name__}")
         if t.is_floating_point():
             raise ValueError("t must be an integer tensor of diffusion steps")
-        if text_emb is not None and tuple(text_emb.shape) != (b, cfg.text_dim):
-            raise ValueError(f"text_emb must be [B={b}, {cfg.text_dim}], got {tuple(text_emb.shape)}")
+        want = (b, 1 + cfg.text_tokens, cfg.text_dim) if cfg.text_tokens else (b, cfg.text_dim)
+        if text_emb is not None and tuple(text_emb.shape) != want:
+            raise ValueError(f"text_emb must be {list(want)}, got {tuple(text_emb.shape)}")
         joints_shape = (b, n, cfg.num_joints, 3)
         if hint is not None:
             if tuple(hint.shape) != joints_shape:

@@ -36,6 +36,10 @@ class TextEncoder(Protocol):
         """texts (B strings) -> float32 [B, dim] on ``device``; '' -> zeros."""
         ...
 
+    def encode_condition(self, texts: list[str], tokens: int = 0, device: str | torch.device = "cpu") -> Tensor:
+        """The model's text condition: [B, dim] (tokens = 0) or [B, 1 + tokens, dim]."""
+        ...
+
 
 class _CachedEncoder(ABC):
     """Shared logic: input validation, empty-string handling and the per-string LRU cache."""
@@ -48,6 +52,7 @@ class _CachedEncoder(ABC):
             raise ValueError(f"cache_size must be >= 0, got {cache_size}")
         self.cache_size = cache_size
         self._cache: OrderedDict[str, Tensor] = OrderedDict()
+        self._token_cache: OrderedDict[str, Tensor] = OrderedDict()  # word states [L, dim] per string
         self.num_encoded = 0  # strings actually sent through the network (cache misses)
 
     @abstractmethod
@@ -84,6 +89,37 @@ class _CachedEncoder(ABC):
         if not rows:
             return torch.zeros(0, self.dim, device=device)
         return torch.stack(rows).clone().to(device)
+
+    def _encode_token_batch(self, texts: list[str]) -> list[Tensor]:
+        """Per-word token states of non-empty strings -> one float32 [L_i, dim] per text (CPU).
+
+        Encoders without word states (or not implementing them) refuse clearly."""
+        raise ValueError(f"text encoder {self.name!r} does not provide per-token states "
+                         f"(needed by models with text_tokens > 0)")
+
+    def encode_condition(self, texts: list[str], tokens: int = 0, device: str | torch.device = "cpu") -> Tensor:
+        """The model's text condition: ``[B, dim]`` pooled when ``tokens == 0`` (official layout),
+        else ``[B, 1 + tokens, dim]`` = the pooled vector, then the first ``tokens`` word states
+        (L2-normalised; zero rows pad). '' -> all zeros (unconditional)."""
+        pooled = self.encode(texts, device="cpu")
+        if not tokens:
+            return pooled.to(device)
+        out = torch.zeros(len(texts), 1 + tokens, self.dim)
+        out[:, 0] = pooled
+        keys = [t.strip() for t in texts]
+        todo = list(dict.fromkeys(k for k in keys if k and k not in self._token_cache))
+        if todo:
+            with torch.inference_mode():
+                states = self._encode_token_batch(todo)
+            for key, st in zip(todo, states):
+                self._token_cache[key] = torch.nn.functional.normalize(st.detach().float().cpu(), dim=-1)
+                while len(self._token_cache) > max(self.cache_size, 1):
+                    self._token_cache.popitem(last=False)
+        for i, key in enumerate(keys):
+            if key:
+                st = self._token_cache[key][:tokens]
+                out[i, 1:1 + len(st)] = st
+        return out.to(device)
 
     def _remember(self, key: str, vec: Tensor) -> None:
         if self.cache_size == 0:
@@ -124,6 +160,11 @@ class MiniLMEncoder(_CachedEncoder):
     def _encode_batch(self, texts: list[str]) -> Tensor:
         return self.model.encode(texts, batch_size=self.batch_size, convert_to_tensor=True,
                                  normalize_embeddings=True, show_progress_bar=False)
+
+    def _encode_token_batch(self, texts: list[str]) -> list[Tensor]:
+        # Word-piece states without [CLS] / [SEP] (their content is already in the pooled vector).
+        outs = self.model.encode(texts, batch_size=self.batch_size, output_value=None, show_progress_bar=False)
+        return [o["token_embeddings"][o["attention_mask"].bool()][1:-1].cpu() for o in outs]
 
 
 def clip_token_ids(tokenizer, texts: list[str], context: int = CLIP_CONTEXT, pad_to: int = CLIP_PAD_TO) -> Tensor:
@@ -191,6 +232,14 @@ class ClipTextEncoder(_CachedEncoder):
         # No attention mask, as OpenAI CLIP: the causal mask already hides the zero padding
         # from the EOT token whose features are pooled.
         return self.model(input_ids=ids).text_embeds.float()
+
+    def _encode_token_batch(self, texts: list[str]) -> list[Tensor]:
+        # Per-BPE states of the last layer between SOT and EOT (projected to the embedding space).
+        ids = clip_token_ids(self.tokenizer, texts, pad_to=self.pad_to).to(self.device)
+        out = self.model(input_ids=ids)
+        states = self.model.text_projection(out.last_hidden_state).float()
+        eot = ids.argmax(-1)  # EOT has the largest id, as CLIP's own pooling assumes
+        return [states[i, 1:int(eot[i])].cpu() for i in range(len(texts))]
 
 
 TEXT_ENCODERS = {"minilm": MiniLMEncoder, "clip-vit-b32": ClipTextEncoder}

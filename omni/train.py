@@ -66,6 +66,12 @@ class TrainConfig:
     # bf16 autocast: "auto" = on for CUDA only; "on" also on CPU (AMX CPUs: ~1.5x faster steps,
     # measured 1.17 vs 1.75 s for a small-model batch of 32 x 120 frames on one core); "off".
     bf16: str = "auto"
+    # Sample-efficiency levers (ours, beyond the official trainer; 0 = official behaviour):
+    ema_decay: float = 0.0        # EMA of the weights; the checkpoint's model.safetensors is the EMA
+    hint_drop_prob: float = 0.0   # share of items with no control at all (text-only in distribution)
+    vel_weight: float = 0.0       # + weight * masked MSE of frame-to-frame differences (anti-jitter)
+    text_tokens: int | None = None  # per-word text tokens (ModelConfig.text_tokens); None = the model's
+    keep_every: int = 0           # also keep a weights-only copy every N steps in <out>_history/ (curves)
 
     def __post_init__(self) -> None:
         self.data, self.out = Path(self.data), Path(self.out)
@@ -83,6 +89,16 @@ class TrainConfig:
             raise ValueError(f"bf16 must be 'auto', 'on' or 'off', got {self.bf16!r}")
         if self.text_encoder not in TEXT_ENCODER_DIMS:
             raise ValueError(f"text_encoder must be one of {sorted(TEXT_ENCODER_DIMS)}, got {self.text_encoder!r}")
+        if isinstance(self.keep_every, bool) or not isinstance(self.keep_every, int) or self.keep_every < 0:
+            raise ValueError(f"keep_every must be a non-negative integer, got {self.keep_every!r}")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
+        if not 0.0 <= self.hint_drop_prob <= 1.0:
+            raise ValueError(f"hint_drop_prob must be in [0, 1], got {self.hint_drop_prob}")
+        if not self.vel_weight >= 0.0:
+            raise ValueError(f"vel_weight must be >= 0, got {self.vel_weight}")
+        if self.text_tokens is not None and not (isinstance(self.text_tokens, int) and 0 <= self.text_tokens <= 64):
+            raise ValueError(f"text_tokens must be an int in 0..64, got {self.text_tokens!r}")
         if self.time_limit is not None and self.time_limit <= 0:
             raise ValueError(f"time_limit must be > 0 minutes, got {self.time_limit}")
         if not self.data.is_dir():
@@ -95,6 +111,27 @@ def masked_l2(pred: Tensor, target: Tensor, frame_mask: Tensor) -> Tensor:
     m = frame_mask.to(pred.dtype).unsqueeze(-1)
     per_sample = ((pred - target) ** 2 * m).sum((1, 2)) / (m.sum((1, 2)) * pred.shape[-1]).clamp_min(1)
     return per_sample.mean()
+
+
+def masked_velocity_l2(pred: Tensor, target: Tensor, frame_mask: Tensor) -> Tensor:
+    """``masked_l2`` of the frame-to-frame differences (pairs of valid frames only): MDM's velocity
+    loss, here on the normalised 263-d features, so a prediction that jitters pays for it."""
+    return masked_l2(pred[:, 1:] - pred[:, :-1], target[:, 1:] - target[:, :-1], frame_mask[:, 1:] & frame_mask[:, :-1])
+
+
+@torch.no_grad()
+def ema_update(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:
+    """ema ← decay · ema + (1 − decay) · model, parameter by parameter (buffers copied)."""
+    for e, p in zip(ema.parameters(), model.parameters()):
+        e.lerp_(p.detach().to(e.dtype), 1.0 - decay)
+    for e, b in zip(ema.buffers(), model.buffers()):
+        e.copy_(b)
+
+
+def ema_decay_at(step: int, decay: float) -> float:
+    """Warm-up of the EMA decay, min(decay, (1 + k) / (10 + k)), so early averages are not stuck
+    at the random init (k = optimiser steps taken so far)."""
+    return min(decay, (1.0 + step) / (10.0 + step))
 
 
 # ----------------------------------------------------------------------------- distributed
@@ -166,21 +203,21 @@ class CaptionBank:
     """The frozen text encoder run once per distinct caption; batches index a device tensor."""
 
     def __init__(self, encoder, captions: list[str], device: torch.device, progress: bool = True,
-                 chunk: int = 256) -> None:
-        self.encoder, self.device = encoder, device
+                 chunk: int = 256, tokens: int = 0) -> None:
+        self.encoder, self.device, self.tokens = encoder, device, tokens
         unique = sorted(set(c.strip() for c in captions))
-        rows = [torch.zeros(0, encoder.dim)]
+        rows = [torch.zeros((0, 1 + tokens, encoder.dim) if tokens else (0, encoder.dim))]
         for i in tqdm(range(0, len(unique), chunk), desc="encoding captions", disable=not progress,
                       leave=False):
-            rows.append(encoder.encode(unique[i:i + chunk]))
+            rows.append(encoder.encode_condition(unique[i:i + chunk], tokens))
         self.index = {c: i for i, c in enumerate(unique)}
         self.table = torch.cat(rows).to(device)
 
     def __call__(self, texts: list[str]) -> Tensor:
-        """texts (B) -> [B, dim] on the bank's device (captions not seen at start are encoded now)."""
+        """texts (B) -> [B, dim] (or [B, 1 + tokens, dim]) on the bank's device (captions not seen at start are encoded now)."""
         missing = [t for t in dict.fromkeys(s.strip() for s in texts) if t not in self.index]
         if missing:
-            self.table = torch.cat([self.table, self.encoder.encode(missing).to(self.device)])
+            self.table = torch.cat([self.table, self.encoder.encode_condition(missing, self.tokens).to(self.device)])
             self.index.update({t: len(self.index) + i for i, t in enumerate(missing)})
         idx = torch.tensor([self.index[t.strip()] for t in texts], device=self.device)
         return self.table[idx]
@@ -218,22 +255,29 @@ class Trainer:
         if self.dist.world_size > 1:
             self.ddp = torch.nn.parallel.DistributedDataParallel(
                 self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
+        self.ema = None
+        if cfg.ema_decay > 0:  # the averaged weights are what we ship and sample with
+            import copy
+            self.ema = copy.deepcopy(self.model).eval().requires_grad_(False)
         self.optimizer = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.diffusion = GaussianDiffusion(num_timesteps=1000, schedule="cosine")
 
         # Seeded datasets: item i of epoch e is a pure function of (seed, e, i) -> exact resume.
         self.train_set = MotionDataset(cfg.data, "train", mode="train", joint_sampling=cfg.joint_sampling,
-                                       seed=cfg.seed, feature_norm=self.feature_norm, hint_norm=self.hint_norm)
+                                       seed=cfg.seed, feature_norm=self.feature_norm, hint_norm=self.hint_norm,
+                                       hint_drop_prob=cfg.hint_drop_prob)
         val_split = next((s for s in ("val", "test") if (cfg.data / f"{s}.txt").is_file()
                           and (cfg.data / f"{s}.txt").read_text().strip()), None)
         self.val_set = (MotionDataset(cfg.data, val_split, mode="train", joint_sampling=cfg.joint_sampling,
-                                      seed=cfg.seed, feature_norm=self.feature_norm, hint_norm=self.hint_norm)
+                                      seed=cfg.seed, feature_norm=self.feature_norm, hint_norm=self.hint_norm,
+                                      hint_drop_prob=cfg.hint_drop_prob)
                         if val_split else None)
         if self.feature_norm is None:  # a fresh model uses the dataset's statistics
             self.feature_norm, self.hint_norm = self.train_set.feature_norm, self.train_set.hint_norm
         encoder = shared_text_encoder(text_name)  # one load per process (MiniLM takes seconds)
         captions = dataset_captions(self.train_set) + (dataset_captions(self.val_set) if self.val_set else [])
-        self.text = CaptionBank(encoder, captions, self.device, progress=cfg.progress and self.dist.is_main)
+        self.text = CaptionBank(encoder, captions, self.device, progress=cfg.progress and self.dist.is_main,
+                                tokens=self.model_config.text_tokens)
         self.guidance = self._build_guidance() if cfg.train_guidance else None
 
         self.step, self.epoch, self.batch_in_epoch = 0, 0, 0
@@ -249,11 +293,26 @@ class Trainer:
             if cfg.init_control_from_base:
                 mc = replace(mc, init_control_from_base=True)
             mc = replace(mc, text_dim=TEXT_ENCODER_DIMS[cfg.text_encoder])  # the encoder fixes text_dim
+            if cfg.text_tokens is not None:
+                mc = replace(mc, text_tokens=cfg.text_tokens)
             return CMDM(mc), mc, cfg.text_encoder, None, None, {}
         src = cfg.init_from
         if src.is_dir():  # one of our checkpoint folders: its config, stats and text encoder
             ck = load_checkpoint(src)
-            return ck.model.train(), ck.config, ck.text_encoder_name, ck.feature_norm, ck.hint_norm, {"init_from": str(src)}
+            meta = {"init_from": str(src)}
+            if cfg.text_tokens is None or cfg.text_tokens == ck.config.text_tokens:
+                return ck.model.train(), ck.config, ck.text_encoder_name, ck.feature_norm, ck.hint_norm, meta
+            # Grow (or drop) the word-token path: every shared weight comes from the checkpoint,
+            # the token projections start fresh.
+            mc = replace(ck.config, text_tokens=cfg.text_tokens)
+            model = CMDM(mc)
+            missing, unexpected = model.load_state_dict(ck.model.state_dict(), strict=False)
+            fresh = sorted(k for k in missing if "text_token" not in k)
+            if fresh or any("text_token" not in k for k in unexpected):
+                raise ValueError(f"init_from {src}: cannot adapt to text_tokens={cfg.text_tokens}: "
+                                 f"missing {fresh[:5]}, unexpected {unexpected[:5]}")
+            meta["init_fresh_keys"] = sorted(missing)
+            return model.train(), mc, ck.text_encoder_name, ck.feature_norm, ck.hint_norm, meta
         if src.suffix == ".pt":  # the released OmniControl model (CLIP text, HumanML3D stats = the data's)
             mc = ModelConfig.official()
             model = CMDM(mc)
@@ -284,6 +343,12 @@ class Trainer:
         state = load_trainer_state(self.cfg.out)
         if state is None:
             raise ValueError(f"--resume: {self.cfg.out} has no trainer_state.pt")
+        if "model" in state:  # EMA runs: model.safetensors holds the EMA, the raw weights live here
+            self.model.load_state_dict(state["model"])
+            if self.ema is not None:
+                self.ema.load_state_dict(ck.model.state_dict())
+        elif self.ema is not None:
+            raise ValueError(f"--resume: {self.cfg.out} was trained without EMA; resume with ema_decay 0")
         self.optimizer.load_state_dict(state["optimizer"])
         info = ck.training or {}
         self.step, self.epoch, self.batch_in_epoch = info["step"], info["epoch"], info["batch_in_epoch"]
@@ -350,7 +415,10 @@ class Trainer:
         amp = self.cfg.bf16 == "on" or (self.cfg.bf16 == "auto" and self.device.type == "cuda")
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=amp):
             pred = model(x_t, t, self.text(batch["text"]), batch["hint"], batch["hint_mask"], batch["frame_mask"])
-        return masked_l2(pred.float(), x0, batch["frame_mask"])
+        loss = masked_l2(pred.float(), x0, batch["frame_mask"])
+        if self.cfg.vel_weight > 0:
+            loss = loss + self.cfg.vel_weight * masked_velocity_l2(pred.float(), x0, batch["frame_mask"])
+        return loss
 
     def train_step(self, batch: dict) -> float:
         self.model.train()
@@ -362,6 +430,8 @@ class Trainer:
         if self.cfg.grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.grad_clip)
         self.optimizer.step()
+        if self.ema is not None:
+            ema_update(self.ema, self.model, ema_decay_at(self.step, self.cfg.ema_decay))
         self.step += 1
         self.batch_in_epoch += 1
         return float(loss.detach())
@@ -373,6 +443,9 @@ class Trainer:
             return None
         from omni.data.loader import BucketBatchSampler
 
+        raw, ddp = self.model, self.ddp
+        if self.ema is not None:  # validate what we ship
+            self.model, self.ddp = self.ema, None
         self.model.eval()
         gen = torch.Generator().manual_seed(12345)
         self.val_set.set_epoch(0)
@@ -381,6 +454,7 @@ class Trainer:
         for indices in list(sampler)[: self.cfg.val_batches]:
             batch = self.val_set.collate([self.val_set[i] for i in indices])
             losses.append(float(self.loss(self._to_device(batch), gen)))
+        self.model, self.ddp = raw, ddp
         self.model.train()
         value = float(np.mean(losses)) if losses else None
         if value is not None and self.dist.world_size > 1:
@@ -401,11 +475,21 @@ class Trainer:
         training = {"step": self.step, "epoch": self.epoch, "batch_in_epoch": self.batch_in_epoch,
                     "history": self.history, "train_config": {k: str(v) if isinstance(v, Path) else v
                                                               for k, v in asdict(self.cfg).items()}}
-        return save_checkpoint(self.cfg.out, self.model, self.model_config, self.feature_norm, self.hint_norm,
+        state = {"optimizer": self.optimizer.state_dict(), "rng": rngs}
+        if self.ema is not None:
+            state["model"] = {k: v.detach().cpu() for k, v in self.model.state_dict().items()}
+        return save_checkpoint(self.cfg.out, self.ema or self.model, self.model_config, self.feature_norm, self.hint_norm,
                                meta={"trained_steps": self.step, "world_size": self.dist.world_size,
                                      **self.init_meta},
                                text_encoder=self.text_encoder_name, training=training,
-                               trainer_state={"optimizer": self.optimizer.state_dict(), "rng": rngs})
+                               trainer_state=state)
+
+    def keep_snapshot(self) -> Path:
+        """A weights-only checkpoint at ``<out>_history/step_<N>`` (what a quality curve reads)."""
+        return save_checkpoint(self.cfg.out.parent / f"{self.cfg.out.name}_history" / f"step_{self.step:07d}",
+                               self.ema or self.model, self.model_config, self.feature_norm, self.hint_norm,
+                               meta={"trained_steps": self.step, **self.init_meta},
+                               text_encoder=self.text_encoder_name)
 
     # -- loop ------------------------------------------------------------------------------
     def fit(self) -> dict[str, Any]:
@@ -434,6 +518,8 @@ class Trainer:
                 over_time = bool(flag.item())
             if self.step % cfg.save_every == 0 or over_time or self.step == cfg.steps:
                 self.save()
+            if cfg.keep_every and self.step % cfg.keep_every == 0 and self.dist.is_main:
+                self.keep_snapshot()
             if over_time:
                 stopped_early = True
                 if self.dist.is_main:

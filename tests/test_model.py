@@ -160,7 +160,7 @@ def test_uncond_and_text_dropout():
     half.load_state_dict(model.state_dict())
     half.train()
     torch.manual_seed(1)
-    keeps = torch.stack([half._mask_text(text, torch.zeros(B, dtype=torch.bool)).abs().sum(1) > 0
+    keeps = torch.stack([half._keep_text(torch.zeros(B, dtype=torch.bool))
                          for _ in range(200)]).float().mean()
     assert 0.4 < float(keeps) < 0.6
 
@@ -359,3 +359,31 @@ def test_clip_encoder_tiny_random(tmp_path: Path, monkeypatch):
     monkeypatch.delenv("OMNI_CLIP_PATH")
     with pytest.raises(ValueError, match="OMNI_CLIP_PATH"):
         ClipTextEncoder()
+
+
+def test_word_tokens_keep_words_apart_and_drop_with_the_text():
+    """text_tokens > 0: text_emb [B, 1 + N, D]; the token rows change the output, an
+    unconditional pass ignores them entirely, and padding rows (all zero) are not attended."""
+    cfg = ModelConfig.tiny(dropout=0.0, text_tokens=4)
+    torch.manual_seed(0)
+    model = CMDM(cfg).eval()
+    x, t, _, hint, mask = _inputs(ModelConfig.tiny())
+    text = torch.randn(B, 5, 384)
+    text[:, 3:] = 0.0  # two padding rows
+    with torch.no_grad():
+        out = model(x, t, text, hint, mask)
+        other = text.clone()
+        other[:, 1] = torch.randn(B, 384)  # another word, same pooled vector
+        assert not torch.allclose(model(x, t, other, hint, mask), out, atol=1e-5)
+        uncond = model(x, t, text, hint, mask, uncond=True)
+        assert torch.allclose(model(x, t, other, hint, mask, uncond=True), uncond, atol=1e-6)
+        assert torch.allclose(model(x, t, None, hint, mask), uncond, atol=1e-6)
+        padded = text.clone()
+        padded[:, 4] = 0.0  # already zero: same output; a non-zero padding row would change it
+        assert torch.allclose(model(x, t, padded, hint, mask), out, atol=1e-6)
+    with pytest.raises(ValueError, match="text_emb"):
+        model(x, t, torch.randn(B, 384), hint, mask)
+    with pytest.raises(ValueError, match="text_tokens"):
+        ModelConfig.tiny(text_tokens=-1)
+    # the official layout has no token parameters
+    assert not any("text_token" in k for k in CMDM(ModelConfig.tiny()).state_dict())

@@ -199,3 +199,74 @@ def test_fine_tune_from_official_pt(tiny_data: Path, tmp_path: Path, monkeypatch
     moved = ck.model.weights_state_dict()["seqTransEncoder.layers.0.linear1.weight"]
     start = official.state_dict()["seqTransEncoder.layers.0.linear1.weight"]
     assert not torch.equal(moved, start) and (moved - start).abs().max() < 1e-4  # one small step
+
+
+# ----------------------------------------------------------------------------- sample-efficiency levers (issue 8)
+
+def test_ema_update_math():
+    from omni.train import ema_decay_at, ema_update
+
+    a, b = torch.nn.Linear(2, 1), torch.nn.Linear(2, 1)
+    with torch.no_grad():
+        a.weight.fill_(1.0), a.bias.fill_(0.0), b.weight.fill_(3.0), b.bias.fill_(1.0)
+    ema_update(a, b, 0.9)  # 0.9 * 1 + 0.1 * 3 = 1.2; 0.9 * 0 + 0.1 * 1 = 0.1
+    assert torch.allclose(a.weight, torch.full_like(a.weight, 1.2)) and torch.allclose(a.bias, torch.tensor([0.1]))
+    assert ema_decay_at(0, 0.999) == pytest.approx(0.1) and ema_decay_at(10 ** 6, 0.999) == 0.999
+
+
+def test_resume_with_ema_equals_uninterrupted_run(tiny_data: Path, tmp_path: Path):
+    """EMA, text-only items, the velocity loss and word tokens on: 2 + 2 steps == 4 steps, for
+    the shipped (EMA) weights and for the raw weights kept in trainer_state.pt."""
+    kw = dict(ema_decay=0.9, hint_drop_prob=0.5, vel_weight=1.0, text_tokens=4)
+    train(_cfg(tiny_data, tmp_path / "full", steps=4, **kw))
+    train(_cfg(tiny_data, tmp_path / "pieces", steps=2, **kw))
+    train(_cfg(tiny_data, tmp_path / "pieces", steps=4, resume=True, **kw))
+    a, b = _weights(tmp_path / "full"), _weights(tmp_path / "pieces")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    ra, rb = (load_trainer_state(tmp_path / p)["model"] for p in ("full", "pieces"))
+    assert all(torch.equal(ra[k], rb[k]) for k in ra)
+    # the shipped weights are the average, not the last raw weights
+    assert not torch.equal(a["embed_text.weight"], ra["embed_text.weight"])
+    assert load_checkpoint(tmp_path / "full").config.text_tokens == 4
+    with pytest.raises(ValueError, match="without EMA"):
+        train(_cfg(tiny_data, tmp_path / "noema", steps=1))
+        Trainer(_cfg(tiny_data, tmp_path / "noema", steps=2, resume=True, ema_decay=0.9))
+
+
+def test_hint_dropout_gives_text_only_items(tiny_data: Path):
+    from omni.data.loader import MotionDataset
+
+    ds = MotionDataset(tiny_data, "all", joint_sampling="multi", seed=0, hint_drop_prob=0.5)
+    empty = [not ds[i]["hint_mask"].any() for i in range(len(ds)) for _ in range(1)]
+    ds.set_epoch(1)
+    empty += [not ds[i]["hint_mask"].any() for i in range(len(ds))]
+    assert 0.2 < np.mean(empty) < 0.8
+    never = MotionDataset(tiny_data, "all", joint_sampling="multi", seed=0)
+    assert all(never[i]["hint_mask"].any() for i in range(len(never)))
+    with pytest.raises(ValueError, match="hint_drop_prob"):
+        MotionDataset(tiny_data, "all", hint_drop_prob=1.5)
+
+
+def test_velocity_loss_penalises_jitter():
+    from omni.train import masked_velocity_l2
+
+    target = torch.linspace(0, 1, 10).reshape(1, 10, 1).expand(1, 10, 3).contiguous()
+    mask = torch.ones(1, 10, dtype=torch.bool)
+    jitter = target + 0.1 * torch.tensor([(-1.0) ** i for i in range(10)]).reshape(1, 10, 1)
+    shifted = target + 0.1  # same per-frame error, no jitter
+    assert float(masked_velocity_l2(shifted, target, mask)) == pytest.approx(0.0, abs=1e-7)
+    assert float(masked_velocity_l2(jitter, target, mask)) == pytest.approx(0.04, rel=1e-4)
+
+
+def test_init_from_grows_word_tokens(tiny_data: Path, tmp_path: Path):
+    base = tmp_path / "base"
+    train(_cfg(tiny_data, base, steps=1))
+    tr = Trainer(_cfg(tiny_data, tmp_path / "grown", init_from=base, text_tokens=4, steps=1))
+    assert tr.model_config.text_tokens == 4
+    assert set(tr.init_meta["init_fresh_keys"]) == {
+        "embed_text_tokens.weight", "embed_text_tokens.bias", "text_token_pos",
+        "c_embed_text_tokens.weight", "c_embed_text_tokens.bias", "c_text_token_pos"}
+    ref = load_checkpoint(base).model.state_dict()
+    own = tr.model.state_dict()
+    assert all(torch.equal(own[k], v) for k, v in ref.items())
+    assert tr.text.table.shape[1:] == (5, 384)

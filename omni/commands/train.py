@@ -39,6 +39,16 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--bf16", default="auto", choices=("auto", "on", "off"),
                         help="bf16 autocast: auto = CUDA only; on = also on CPU (faster on AMX CPUs)")
+    parser.add_argument("--ema-decay", type=float, default=0.0,
+                        help="EMA of the weights (e.g. 0.999); the checkpoint then holds the EMA (0 = off)")
+    parser.add_argument("--hint-drop-prob", type=float, default=0.0,
+                        help="share of training items with no control (text-only requests in distribution)")
+    parser.add_argument("--vel-weight", type=float, default=0.0,
+                        help="weight of the velocity (frame-difference) loss on the features (0 = off)")
+    parser.add_argument("--text-tokens", type=int, default=None,
+                        help="per-word text tokens (0 = official pooled layout; default: the model's)")
+    parser.add_argument("--keep-every", type=int, default=0,
+                        help="also keep a weights-only copy every N steps in <out>_history/ (0 = off)")
     parser.add_argument("--no-progress", action="store_true", help="no tqdm bar")
 
 
@@ -53,7 +63,9 @@ def run(args: argparse.Namespace) -> int:
         init_control_from_base=args.init_control_from_base, resume=args.resume, device=args.device,
         time_limit=args.time_limit, val_every=args.val_every, val_batches=args.val_batches,
         save_every=args.save_every, seed=args.seed, text_encoder=args.text_encoder,
-        progress=not args.no_progress, bf16=args.bf16,
+        progress=not args.no_progress, bf16=args.bf16, ema_decay=args.ema_decay,
+        hint_drop_prob=args.hint_drop_prob, vel_weight=args.vel_weight, text_tokens=args.text_tokens,
+        keep_every=args.keep_every,
     )
     summary = train(config)
     if summary.get("is_main", True):

@@ -140,8 +140,12 @@ class MotionDataset(Dataset):
         seed: int | None = None,
         feature_norm: FeatureNorm | None = None,
         hint_norm: HintNorm | None = None,
+        hint_drop_prob: float = 0.0,
     ) -> None:
         self.root = _check_root(root)
+        if not 0.0 <= hint_drop_prob <= 1.0:
+            raise ValueError(f"hint_drop_prob must be in [0, 1], got {hint_drop_prob!r}")
+        self.hint_drop_prob = float(hint_drop_prob)
         if mode not in MODES:
             raise ValueError(f"unknown mode {mode!r}; expected one of {', '.join(MODES)}")
         if joint_sampling not in JOINT_SAMPLING:
@@ -242,6 +246,8 @@ class MotionDataset(Dataset):
 
     def _sample_mask(self, length: int, rng: np.random.Generator) -> np.ndarray:
         mask = np.zeros((length, sk.NUM_JOINTS, 3), dtype=bool)
+        if self.mode == "train" and self.hint_drop_prob > 0 and rng.random() < self.hint_drop_prob:
+            return mask  # a text-only item: most studio requests carry no control at all
         if self.mode == "eval":
             joints = self.eval_joints
         elif self.joint_sampling == "official":
