@@ -48,14 +48,22 @@ from typing import Any, Literal
 
 import torch
 
-from omni.motion.representation import features_to_joints
+from omni.motion.representation import TARGET_BONE_LENGTHS, features_to_joints
+from omni.motion.skeleton import PARENTS
 
-__all__ = ["GuidanceConfig", "SpatialGuidance", "GuidanceStats", "training_guidance", "keyframe_errors"]
+__all__ = ["GuidanceConfig", "SpatialGuidance", "GuidanceStats", "training_guidance", "keyframe_errors",
+           "bone_lengths", "temporal_smoother", "despike", "keyframe_window"]
 
 Rule = Literal["official", "paper", "adam", "normalized", "lbfgs"]
 RULES = ("official", "paper", "adam", "normalized", "lbfgs")
 LBFGS_CHUNK = 10  # L-BFGS iterations between tolerance checks
 GUIDED_FEATURES = 67  # features_to_joints reads only dims 0..66 (root + ric)
+_CHILDREN = list(range(1, len(PARENTS)))
+_PARENTS = [PARENTS[j] for j in _CHILDREN]
+
+
+# The spike-free settings of the default / fast presets (benchmarks/control_quality.py).
+SPIKE_FREE = {"smooth_frames": 8.0, "bone_weight": 1.0, "despike_frames": 1.5}
 
 
 @dataclass(frozen=True)
@@ -93,6 +101,19 @@ class GuidanceConfig:
     skip_above: int | None = None
     divide_by_keyframes: bool = True
     lr_decay: float = 1.0
+    # Spike-free control (ours; 0 = the official per-frame correction). smooth_frames: the L-BFGS
+    # correction is a Gaussian-smoothed displacement (σ in frames, capped at half the median gap
+    # between keyframes so dense controls stay exact), so a keyframe pulls its neighbours along
+    # instead of teleporting one frame. bone_weight: + weight · Σ (bone length − the skeleton's)²
+    # in the objective, on frames within ~smooth_frames of a keyframe, so a pulled wrist drags
+    # its elbow instead of stretching the forearm.
+    smooth_frames: float = 0.0
+    bone_weight: float = 0.0
+    # despike_frames: before each correction, low-pass μ's guided features (Gaussian σ in frames)
+    # inside a window of ±smooth_frames around the keyframes. The realism branch of an
+    # undertrained model meets a hint by bending one frame; this removes the kink it leaves,
+    # and the smooth correction then meets the keyframe again without one.
+    despike_frames: float = 0.0
 
     def __post_init__(self) -> None:
         if self.rule not in RULES:
@@ -111,6 +132,12 @@ class GuidanceConfig:
             raise ValueError(f"GuidanceConfig.lr_decay must be in (0, 1], got {self.lr_decay!r}")
         if self.variable not in ("mu", "x_t"):
             raise ValueError(f"GuidanceConfig.variable must be 'mu' or 'x_t', got {self.variable!r}")
+        for name in ("smooth_frames", "bone_weight", "despike_frames"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ValueError(f"GuidanceConfig.{name} must be a non-negative number, got {v!r}")
+        if (self.smooth_frames or self.bone_weight or self.despike_frames) and self.rule != "lbfgs":
+            raise ValueError("GuidanceConfig.smooth_frames / bone_weight / despike_frames need rule='lbfgs'")
         if self.tol is not None and not (math.isfinite(self.tol) and self.tol > 0):
             raise ValueError(f"GuidanceConfig.tol must be a positive number of metres, got {self.tol!r}")
 
@@ -123,14 +150,19 @@ class GuidanceConfig:
 
     @classmethod
     def default(cls) -> "GuidanceConfig":
-        """Ours for ~50 respaced steps (chosen by measurement, see benchmarks/bench_sampling.py):
-        L-BFGS, 5 iterations per step, 50 on the last 2 steps, stop at 5 mm."""
-        return cls(rule="lbfgs", iters_early=5, iters_late=50, late_threshold=2, zero_frame0=False, tol=0.005)
+        """Ours for ~50 respaced steps (chosen by measurement, benchmarks/bench_sampling.py and
+        benchmarks/control_quality.py): L-BFGS, 5 iterations per step, 100 on the last 2 steps,
+        stop at 5 mm; the correction is smooth over ±8 frames, keeps bones rigid near the
+        keyframes and removes the realism branch's one-frame kinks (no teleports)."""
+        return cls(rule="lbfgs", iters_early=5, iters_late=100, late_threshold=2, zero_frame0=False, tol=0.005,
+                   **SPIKE_FREE)
 
     @classmethod
     def fast(cls) -> "GuidanceConfig":
-        """Previews (~20 steps): L-BFGS, 3 iterations per step, up to 100 on the last step, stop at 1 cm."""
-        return cls(rule="lbfgs", iters_early=3, iters_late=100, late_threshold=1, zero_frame0=False, tol=0.01)
+        """Previews (~20 steps): L-BFGS, 3 iterations per step, up to 100 on the last step, stop
+        at 1 cm; spike-free as ``default``."""
+        return cls(rule="lbfgs", iters_early=3, iters_late=100, late_threshold=1, zero_frame0=False, tol=0.01,
+                   **SPIKE_FREE)
 
     @classmethod
     def preset(cls, name: str) -> "GuidanceConfig":
@@ -166,6 +198,62 @@ def _stats_tensors(norm: Any, name: str, device: torch.device, dtype: torch.dtyp
     if mean is None or std is None:
         raise ValueError(f"{name}: needs .mean and .std")
     return (torch.as_tensor(mean, dtype=dtype, device=device), torch.as_tensor(std, dtype=dtype, device=device))
+
+
+def bone_lengths(joints: torch.Tensor) -> torch.Tensor:
+    """``[B, T, 22, 3]`` joints → ``[B, T, 21]`` bone lengths (each joint to its parent), metres."""
+    return torch.linalg.vector_norm(joints[:, :, _CHILDREN] - joints[:, :, _PARENTS], dim=-1)
+
+
+def temporal_smoother(mask: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Per-sample ``[B, T, T]`` Gaussian (peak 1) spreading a correction over neighbouring frames.
+
+    σ_b = min(``sigma``, half the median gap between sample b's keyframe frames): one or two
+    keyframes get the full width, dense control (every frame) gets the identity, so smoothing
+    never stops a dense target from being met exactly. ``mask`` bool ``[B, T, 22, 3]``.
+    """
+    b, n = mask.shape[:2]
+    frames = torch.arange(n, dtype=torch.float64)
+    out = torch.empty(b, n, n, dtype=torch.float64)
+    keyed = mask.detach().cpu().flatten(2).any(-1)  # [B, T]
+    for i in range(b):
+        f = torch.nonzero(keyed[i]).flatten().to(torch.float64)
+        s = float(sigma)
+        if len(f) > 1:
+            s = min(s, 0.5 * float(torch.median(f[1:] - f[:-1])))
+        if s < 0.5:
+            out[i] = torch.eye(n, dtype=torch.float64)
+        else:
+            out[i] = torch.exp(-0.5 * ((frames[:, None] - frames[None, :]) / s) ** 2)
+    return out
+
+
+def _lowpass_matrix(n: int, sigma: float) -> torch.Tensor:
+    """``[T, T]`` row-normalised Gaussian low-pass (σ in frames); edge rows renormalise."""
+    frames = torch.arange(n, dtype=torch.float64)
+    w = torch.exp(-0.5 * ((frames[:, None] - frames[None, :]) / sigma) ** 2)
+    return w / w.sum(1, keepdim=True)
+
+
+def despike(features: torch.Tensor, mask: torch.Tensor, sigma: float, window: float) -> torch.Tensor:
+    """Low-pass ``features [B, T, F]`` along time with σ = ``sigma`` frames, blended in only near
+    keyframes: weight exp(−d²/2·window²), d = distance to the nearest keyframe frame of the sample
+    (``mask`` bool ``[B, T, 22, 3]``). Samples without keyframes are returned unchanged."""
+    low = _lowpass_matrix(features.shape[1], sigma).to(features)
+    smoothed = torch.einsum("st,btf->bsf", low, features)
+    weight = keyframe_window(mask, window).to(features)  # [B, T]
+    return features + weight[..., None] * (smoothed - features)
+
+
+def keyframe_window(mask: torch.Tensor, width: float) -> torch.Tensor:
+    """``[B, T]`` float64 in [0, 1]: exp(−d²/2·width²), d = frames to the sample's nearest
+    keyframe (``mask`` bool ``[B, T, 22, 3]``); all zeros for a sample without keyframes."""
+    keyed = mask.detach().flatten(2).any(-1).cpu()  # [B, T]
+    n = keyed.shape[1]
+    frames = torch.arange(n, dtype=torch.float64)
+    dist = (frames[:, None] - frames[None, :]).abs().expand(keyed.shape[0], n, n)
+    dist = torch.where(keyed[:, None, :], dist, torch.full_like(dist, float("inf")))
+    return torch.exp(-0.5 * (dist.min(-1).values / width) ** 2)
 
 
 def keyframe_errors(joints: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -309,24 +397,50 @@ class SpatialGuidance:
                frame_keep: torch.Tensor) -> torch.Tensor:
         """L-BFGS (strong-Wolfe line search) on Σ squared keyframe distances, in chunks of
         ``LBFGS_CHUNK`` iterations so the tolerance can stop it. The samples of a batch are
-        independent, so their summed loss is separable and one optimiser serves them all."""
+        independent, so their summed loss is separable and one optimiser serves them all.
+
+        The variable is a displacement ``z`` of the guided features: ``μ' = μ + S z`` with
+        ``S`` a per-sample temporal Gaussian (``smooth_frames``; identity when 0), plus the
+        optional rigid-bone term (``bone_weight``)."""
         cfg = self.config
         # Only features 0..66 reach the decoder: optimising just them makes L-BFGS' many dot
         # products 4x cheaper and leaves 67..262 bit-identical.
         rest = mu[..., GUIDED_FEATURES:].detach()
-        x = mu[..., :GUIDED_FEATURES].detach().clone().requires_grad_(True)
+        base = mu[..., :GUIDED_FEATURES].detach()
+        if cfg.despike_frames > 0:
+            base = despike(base, mask, cfg.despike_frames, max(cfg.smooth_frames, 2 * cfg.despike_frames))
+        x = torch.zeros_like(base, requires_grad=True)
+        # Smooth at every step, the last ones included: measured, an unsmoothed final correction
+        # teleports again (kick: 1.9 m second difference), since the model pulls each step's
+        # smooth correction back towards its prior and the last step has to redo it.
+        smooth = temporal_smoother(mask, cfg.smooth_frames).to(base) if cfg.smooth_frames > 0 else None
+        # Bones near the keyframes keep the skeleton's lengths (every real clip, hence every
+        # target pose, has exactly these). Measured: the whole-motion version spends the
+        # iterations rigidifying an undertrained motion far from any keyframe, and a reference
+        # taken from μ itself fights targets whose pose needs real bone lengths.
+        bone_ref = bone_w = None
+        if cfg.bone_weight > 0:
+            bone_ref = torch.as_tensor(TARGET_BONE_LENGTHS[1:], dtype=base.dtype, device=base.device)
+            bone_w = cfg.bone_weight * keyframe_window(mask, max(cfg.smooth_frames, 1.0)).to(base)[..., None]
         keep = frame_keep
+
+        def features(z: torch.Tensor) -> torch.Tensor:
+            step = torch.bmm(smooth, z) if smooth is not None else z
+            return torch.cat([base + step * keep, rest], -1)
+
         opt = torch.optim.LBFGS([x], lr=1.0, max_iter=LBFGS_CHUNK, history_size=10,
                                 line_search_fn="strong_wolfe", tolerance_grad=1e-10, tolerance_change=1e-14)
         evals, worst = [0], [float("nan")]
 
         def closure() -> torch.Tensor:
             opt.zero_grad()
-            dist = keyframe_errors(self.decode(torch.cat([x, rest], -1)), target, mask)
+            joints = self.decode(features(x))
+            dist = keyframe_errors(joints, target, mask)
             worst[0] = float(dist.detach().max())
             loss = (dist ** 2).sum()
+            if bone_ref is not None:
+                loss = loss + (bone_w * (bone_lengths(joints) - bone_ref) ** 2).sum()
             loss.backward()
-            x.grad.mul_(keep)
             evals[0] += 1
             return loss
 
@@ -340,8 +454,8 @@ class SpatialGuidance:
                 done += opt.param_groups[0]["max_iter"]
                 if evals[0] - n_before <= 1:  # returned at once: gradient / change tolerance met
                     break
-        out = torch.cat([x.detach(), rest], -1)
         with torch.no_grad():
+            out = features(x.detach())
             after = float(keyframe_errors(self.decode(out), target, mask).max())
         self.stats.calls.append({"t": t, "iterations": evals[0], "max_error_before": before,
                                  "max_error_after": after})

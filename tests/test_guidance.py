@@ -54,13 +54,22 @@ def setup(norms):
     return model, text, hint, target, mask
 
 
-def test_default_guidance_converges(setup, norms):
+@pytest.mark.parametrize("spike_free", [False, True])
+def test_default_guidance_converges(setup, norms, spike_free):
     """The issue's test: 50 respaced steps, CFG 2.5, random tiny model. Sample 0 is guided,
-    sample 1 (same noise, same hint for the network) is not: one batched run gives both."""
+    sample 1 (same noise, same hint for the network) is not: one batched run gives both.
+    Without the spike-free terms L-BFGS meets every key within 2 cm (5 cm max); with them
+    (the default) within 4 cm / 8 cm on this random network whose own motion is 3.6 m away —
+    and without a single teleport (second difference at the keys below the real threshold)."""
+    from omni.eval.smoothness import second_difference, spike_thresholds
+
     model, text, hint, target, mask = setup
     den = ClassifierFreeDenoiser(model, text.expand(2, -1), hint.expand(2, -1, -1, -1),
                                  mask.expand(2, -1, -1, -1), scale=2.5)
-    g = SpatialGuidance(GuidanceConfig.default(), *norms)
+    cfg = GuidanceConfig.default()
+    if not spike_free:
+        cfg = cfg.replace(smooth_frames=0.0, bone_weight=0.0, despike_frames=0.0)
+    g = SpatialGuidance(cfg, *norms)
     guide_mask = torch.cat([mask, torch.zeros_like(mask)])
     noise = torch.randn(1, T, 263, generator=torch.Generator().manual_seed(0)).expand(2, -1, -1)
     x = sample(den, (2, T, 263), GaussianDiffusion().respace(50), noise=noise,
@@ -72,8 +81,13 @@ def test_default_guidance_converges(setup, norms):
           f"default (L-BFGS) mean {ours.mean():.4f} / max {ours.max():.4f} m, "
           f"{g.stats.total_iterations} iterations")
     assert base.mean() > 0.3
-    assert ours.mean() < 0.02 and ours.max() < 0.05
-
+    if not spike_free:
+        assert ours.mean() < 0.02 and ours.max() < 0.05
+        return
+    assert ours.mean() < 0.04 and ours.max() < 0.08
+    frames, joints = torch.nonzero(mask[0].any(-1), as_tuple=True)
+    d2 = second_difference(g.decode(x[:1]).numpy())[0][frames.numpy(), joints.numpy()]
+    assert (d2 <= spike_thresholds()[joints.numpy()]).all(), d2
 
 def test_better_rules_beat_plain_gradient_steps(norms):
     """Same start, same 100 iterations at a late step: the official (plain gradient) rule barely

@@ -1,0 +1,152 @@
+"""Does a control move the body or teleport one frame? Side-by-side guidance settings.
+
+    python benchmarks/control_quality.py --checkpoint omni/weights/default \
+        --settings paper_rule_default,default --out docs/results/control_quality.json --png docs/results/control_quality.png
+
+Scenarios are the README's own kick example and gallery presets (sparse, dense, in-betweening).
+For each setting (a preset plus overrides, see ``SETTINGS``) and scenario, over ``--seeds``
+samples: keyframe error, the share of keyframes that spike (second difference above the
+real-motion threshold), the error one frame off a keyframe, bone-length CV, mean acceleration,
+foot skating and seconds per sample. Writes JSON (and a PNG of the controlled joints'
+trajectories around their keyframes, one row per scenario, one column per setting).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from omni.eval.smoothness import keyframe_spike_metrics  # noqa: E402
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+SCENARIOS = {
+    # name: (prompt, control, seconds or None = the control's length)
+    "kick_readme": ("a person kicks", {"joints": {"left_foot": [[30, 0, 1.0, 1.0]]}}, 6.0),
+    "lift_box": None,        # examples/<name>.json: its prompt and control
+    "inbetween": None,
+    "pelvis_circle": None,
+    "wave_right_hand": None,
+}
+SETTINGS: dict[str, dict] = {
+    # The previous default: L-BFGS on the keyframe error alone.
+    "keyframes_only": {"preset": "default", "guidance_smooth_frames": 0.0, "guidance_bone_weight": 0.0,
+                       "guidance_despike_frames": 0.0, "guidance_iters_late": 50},
+    # Variants behind the choice of the default (smooth correction width, rigid-bone weight).
+    "smooth4": {"preset": "default", "guidance_smooth_frames": 4.0, "guidance_bone_weight": 0.0},
+    "smooth8": {"preset": "default", "guidance_smooth_frames": 8.0, "guidance_bone_weight": 0.0},
+    "smooth8_bone1": {"preset": "default", "guidance_smooth_frames": 8.0, "guidance_bone_weight": 1.0},
+    "smooth8_bone10": {"preset": "default", "guidance_smooth_frames": 8.0, "guidance_bone_weight": 10.0},
+    "smooth8_bone1_k100": {"preset": "default", "guidance_smooth_frames": 8.0, "guidance_bone_weight": 1.0,
+                           "guidance_iters_late": 100},
+    "smooth8_bone1_k100_despike1.5": {"preset": "default", "guidance_smooth_frames": 8.0, "guidance_bone_weight": 1.0,
+                                      "guidance_iters_late": 100, "guidance_despike_frames": 1.5},
+    # Today's default preset (smooth, rigid correction).
+    "default": {"preset": "default"},
+    "fast": {"preset": "fast"},
+}
+
+
+def load_scenario(name: str) -> tuple[str, dict, int | None]:
+    spec = SCENARIOS[name]
+    if spec is not None:
+        prompt, control, seconds = spec
+        return prompt, control, int(round(seconds * 20))
+    data = json.loads((EXAMPLES / f"{name}.json").read_text())
+    return data["prompt"], data["control"], None
+
+
+def run(checkpoint: str, settings: list[str], scenarios: list[str], seeds: int) -> dict:
+    from omni.pipeline import OmniControlPipeline
+
+    pipe = OmniControlPipeline.from_pretrained(checkpoint)
+    rows, trajectories = [], {}
+    for sc in scenarios:
+        prompt, control, length = load_scenario(sc)
+        for name in settings:
+            opts = dict(SETTINGS[name])
+            preset = opts.pop("preset")
+            t0 = time.perf_counter()
+            res = pipe.generate(prompt, control=control, length=length, seed=0, num_samples=seeds,
+                                preset=preset, **opts)
+            per_sample = (time.perf_counter() - t0) / seeds
+            spikes = keyframe_spike_metrics(res.joints, res.target, res.target_mask)
+            m = res.metrics
+            rows.append({
+                "scenario": sc, "setting": name, "s_per_sample": round(per_sample, 3),
+                "mean_error_m": float(np.mean([x["mean_error_m"] for x in m])),
+                "max_error_m": float(np.max([x["max_error_m"] for x in m])),
+                "keyframe_spike_share": float(np.mean([s["keyframe_spike_share"] for s in spikes])),
+                "max_keyframe_accel_m": float(np.max([s["max_keyframe_accel_m"] for s in spikes])),
+                "neighbor_error_m": float(np.mean([s["neighbor_error_m"] for s in spikes])),
+                "neighbor_excess_share": float(np.mean([s["neighbor_excess_share"] for s in spikes])),
+                "bone_jump_m": float(np.max([s["bone_jump_m"] for s in spikes])),
+                "bone_length_cv": float(np.mean([x["bone_length_cv"] for x in m])),
+                "mean_acceleration": float(np.mean([x["mean_acceleration"] for x in m])),
+                "foot_skating_ratio": float(np.mean([x["foot_skating_ratio"] for x in m])),
+            })
+            trajectories[(sc, name)] = (res.joints[0], res.target, res.target_mask)
+            print(json.dumps(rows[-1]), flush=True)
+    return {"checkpoint": checkpoint, "seeds": seeds, "rows": rows}, trajectories
+
+
+def plot(trajectories: dict, scenarios: list[str], settings: list[str], path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(scenarios), len(settings), figsize=(4.2 * len(settings), 2.6 * len(scenarios)),
+                             squeeze=False)
+    for r, sc in enumerate(scenarios):
+        for c, name in enumerate(settings):
+            ax = axes[r, c]
+            joints, target, mask = trajectories[(sc, name)]
+            keyed = np.nonzero(mask.any((0, 2)))[0]
+            j = int(keyed[0])
+            axis = int(np.argmax(mask[:, j].sum(0)))  # the most constrained axis of that joint
+            frames = np.arange(joints.shape[0])
+            ax.plot(frames, joints[:, j, axis], lw=1.2, label="generated")
+            kf = np.nonzero(mask[:, j, axis])[0]
+            ax.plot(kf, target[kf, j, axis], "o", ms=3, color="crimson", label="keyframe")
+            ax.set_title(f"{sc} · {name}", fontsize=8)
+            ax.set_xlabel("frame", fontsize=7)
+            ax.set_ylabel(f"joint {j} {'xyz'[axis]} (m)", fontsize=7)
+            ax.tick_params(labelsize=6)
+            if r == 0 and c == 0:
+                ax.legend(fontsize=6, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--checkpoint", default="omni/weights/default")
+    ap.add_argument("--settings", default="keyframes_only,default")
+    ap.add_argument("--scenarios", default=",".join(SCENARIOS))
+    ap.add_argument("--seeds", type=int, default=2, help="samples per scenario and setting")
+    ap.add_argument("--out", type=Path, default=None, help="JSON output")
+    ap.add_argument("--png", type=Path, default=None, help="trajectory plot")
+    args = ap.parse_args()
+    settings, scenarios = args.settings.split(","), args.scenarios.split(",")
+    for s in settings:
+        if s not in SETTINGS:
+            ap.error(f"--settings: unknown {s!r}; choose from {sorted(SETTINGS)}")
+    for s in scenarios:
+        if s not in SCENARIOS:
+            ap.error(f"--scenarios: unknown {s!r}; choose from {sorted(SCENARIOS)}")
+    report, traj = run(args.checkpoint, settings, scenarios, args.seeds)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(report, indent=1) + "\n")
+    if args.png:
+        plot(traj, scenarios, settings, args.png)
+
+
+if __name__ == "__main__":
+    main()

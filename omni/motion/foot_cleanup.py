@@ -1,0 +1,157 @@
+"""Foot-contact cleanup: planted feet stay planted (an optional post-process on joints).
+
+1. *Contacts* per foot and frame: the model's own foot-contact channels (features 259..262,
+   HumanML3D order: left ankle, left toe, right ankle, right toe) agree with the kinematics —
+   the toe joint low (``height_max``) and slow (``speed_max``) — or the kinematics alone are
+   unambiguous (very low and very slow). One- and two-frame gaps are closed, segments shorter
+   than ``min_frames`` dropped.
+2. *Lock*: during a contact segment the toe joint is pinned to one point (the segment's
+   median x/z, its median height clamped to the floor), blended in and out over
+   ``blend_frames`` so nothing jumps.
+3. *Leg IK*: the ankle and toe move by the same offset and the knee is re-solved analytically
+   (two-bone IK with the original knee as the pole), so thigh and shin keep their lengths.
+   The hips never move, so nothing above the legs changes.
+
+A frame where the user controls any joint of that leg (knee, ankle, toe) is never touched, and
+the lock fades out ``blend_frames`` before it: a controlled joint stays exactly on its target.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from omni.motion import skeleton as sk
+
+# (hip, knee, ankle, toe) per leg; the contact channels of its ankle and toe.
+LEGS = {"left": (1, 4, 7, 10), "right": (2, 5, 8, 11)}
+CONTACT_CHANNELS = {"left": (259, 260), "right": (261, 262)}
+
+
+@dataclass(frozen=True)
+class FootCleanupConfig:
+    """Thresholds of :func:`clean_feet` (metres, metres per second, frames)."""
+
+    height_max: float = 0.10      # a toe above this is never in contact
+    speed_max: float = 1.2        # m/s: a toe faster than this is never in contact
+    # Below sure_height (the skating metric's own "on the floor", 5 cm) and slower than
+    # sure_speed, it is a contact whatever the model says: a swinging foot that low moves
+    # faster (real walks: > 1.5 m/s), a slower one is sliding.
+    sure_height: float = 0.05
+    sure_speed: float = 1.0
+    min_frames: int = 3
+    blend_frames: int = 3
+
+    def __post_init__(self) -> None:
+        for name in ("height_max", "speed_max", "sure_height", "sure_speed"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"FootCleanupConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("min_frames", "blend_frames"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"FootCleanupConfig.{name} must be a positive int, got {v!r}")
+
+
+def _segments(flags: np.ndarray) -> list[tuple[int, int]]:
+    """[start, end) runs of True."""
+    padded = np.concatenate([[False], flags, [False]])
+    edges = np.flatnonzero(padded[1:] != padded[:-1])
+    return list(zip(edges[::2], edges[1::2]))
+
+
+def detect_contacts(joints: np.ndarray, features: np.ndarray | None = None,
+                    config: FootCleanupConfig = FootCleanupConfig(), fps: int = sk.FPS) -> dict[str, np.ndarray]:
+    """``joints (T, 22, 3)`` metres (+ optional un-normalised ``features (T, 263)``) →
+    ``{"left": bool (T,), "right": bool (T,)}`` contact per frame."""
+    t = joints.shape[0]
+    out = {}
+    for side, (_, _, _, toe) in LEGS.items():
+        p = joints[:, toe]
+        speed = np.zeros(t)
+        if t > 1:
+            v = np.linalg.norm(p[1:] - p[:-1], axis=-1) * fps
+            speed = np.concatenate([[v[0]], 0.5 * (v[1:] + v[:-1]), [v[-1]]]) if t > 2 else np.r_[v, v]
+        low_slow = (p[:, 1] < config.height_max) & (speed < config.speed_max)
+        sure = (p[:, 1] < config.sure_height) & (speed < config.sure_speed)
+        if features is not None:
+            said = (features[:, list(CONTACT_CHANNELS[side])] > 0.5).any(-1)
+            flags = (said & low_slow) | sure
+        else:
+            flags = sure
+        for a, b in _segments(~flags):  # close 1-2 frame gaps between contacts
+            if 0 < a and b < t and b - a <= 2:
+                flags[a:b] = True
+        for a, b in _segments(flags):
+            if b - a < config.min_frames:
+                flags[a:b] = False
+        out[side] = flags
+    return out
+
+
+def _ramp_weights(flags: np.ndarray, blend: int) -> np.ndarray:
+    """1 inside contact segments, fading linearly to 0 over ``blend`` frames outside them."""
+    t = len(flags)
+    idx = np.flatnonzero(flags)
+    if len(idx) == 0:
+        return np.zeros(t)
+    dist = np.abs(np.arange(t)[:, None] - idx[None, :]).min(1)
+    return np.clip(1.0 - dist / (blend + 1.0), 0.0, 1.0)
+
+
+def two_bone_ik(hip: np.ndarray, knee: np.ndarray, ankle_target: np.ndarray, l1: float, l2: float) -> np.ndarray:
+    """Knee position ``(T, 3)`` that keeps thigh ``l1`` and shin ``l2`` with the ankle at
+    ``ankle_target``, bending in the plane of the original knee (the pole)."""
+    d = ankle_target - hip
+    dist = np.linalg.norm(d, axis=-1, keepdims=True).clip(1e-6, None)
+    reach = np.clip(dist, abs(l1 - l2) + 1e-6, l1 + l2 - 1e-6)
+    axis = d / dist
+    # distance along the hip->ankle axis to the knee's projection, and the knee's offset from it
+    a = (l1 ** 2 - l2 ** 2 + reach ** 2) / (2 * reach)
+    h = np.sqrt(np.clip(l1 ** 2 - a ** 2, 0.0, None))
+    pole = knee - hip
+    pole = pole - (pole * axis).sum(-1, keepdims=True) * axis
+    pole_n = np.linalg.norm(pole, axis=-1, keepdims=True)
+    fallback = np.cross(axis, np.array([1.0, 0.0, 0.0]))  # knee forward-ish if the leg is straight
+    pole = np.where(pole_n > 1e-6, pole / pole_n.clip(1e-6, None), fallback / np.linalg.norm(fallback, axis=-1, keepdims=True).clip(1e-6, None))
+    return hip + axis * a + pole * h
+
+
+def clean_feet(joints: np.ndarray, features: np.ndarray | None = None, control_mask: np.ndarray | None = None,
+               config: FootCleanupConfig = FootCleanupConfig()) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Lock planted feet. ``joints (T, 22, 3)`` metres, ``features (T, 263)`` un-normalised (for
+    the contact channels), ``control_mask (T, 22, 3)`` bool (frames/joints the user pinned).
+
+    Returns (cleaned joints (T, 22, 3) float32, the contacts used per side)."""
+    joints = np.asarray(joints, dtype=np.float64)
+    if joints.ndim != 3 or joints.shape[1:] != (sk.NUM_JOINTS, 3):
+        raise ValueError(f"joints: expected (T, {sk.NUM_JOINTS}, 3), got {joints.shape}")
+    t = joints.shape[0]
+    if features is not None and np.shape(features) != (t, sk.FEATURE_DIM):
+        raise ValueError(f"features: expected ({t}, {sk.FEATURE_DIM}), got {np.shape(features)}")
+    if control_mask is not None and np.shape(control_mask) != (t, sk.NUM_JOINTS, 3):
+        raise ValueError(f"control_mask: expected ({t}, {sk.NUM_JOINTS}, 3), got {np.shape(control_mask)}")
+    from omni.motion.representation import TARGET_BONE_LENGTHS
+
+    out = joints.copy()
+    contacts = detect_contacts(joints, features, config)
+    for side, (hip, knee, ankle, toe) in LEGS.items():
+        flags = contacts[side]
+        if not flags.any():
+            continue
+        target = joints[:, toe].copy()
+        for a, b in _segments(flags):
+            lock = np.median(joints[a:b, toe], axis=0)
+            lock[1] = max(lock[1], 0.0)
+            target[a:b] = lock
+        w = _ramp_weights(flags, config.blend_frames)
+        if control_mask is not None:  # never move a leg the user pinned, fade out before it
+            pinned = control_mask[:, [knee, ankle, toe]].any((-1, -2))
+            w = w * (1.0 - _ramp_weights(pinned, config.blend_frames))
+        offset = w[:, None] * (target - joints[:, toe])
+        new_ankle = joints[:, ankle] + offset
+        out[:, toe] = joints[:, toe] + offset
+        out[:, ankle] = new_ankle
+        new_knee = two_bone_ik(joints[:, hip], joints[:, knee], new_ankle,
+                               TARGET_BONE_LENGTHS[knee], TARGET_BONE_LENGTHS[ankle])
+        out[:, knee] = joints[:, knee] + w[:, None] * (new_knee - joints[:, knee])
+    return out.astype(np.float32), contacts

@@ -1,0 +1,111 @@
+"""What a viewer sees (issue 9): teleport metrics, foot cleanup, spike-free pipeline output."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from omni.eval.metrics import foot_skating_ratio
+from omni.eval.smoothness import (bone_length_cv, keyframe_spike_metrics, mean_acceleration, second_difference,
+                                  spike_thresholds)
+from omni.motion.foot_cleanup import clean_feet, detect_contacts, two_bone_ik
+from omni.motion.representation import TARGET_BONE_LENGTHS
+
+torch.set_num_threads(1)
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _walk(reference_dir: Path) -> np.ndarray:
+    return np.load(reference_dir / "humanml3d" / "new_joints_012314.npy").astype(np.float64)
+
+
+def test_teleport_metrics_flag_a_one_frame_spike_and_pass_smooth_motion(reference_dir: Path):
+    real = _walk(reference_dir)[:100]
+    t = 50
+    target = np.zeros_like(real)
+    mask = np.zeros(real.shape, dtype=bool)
+    target[t, 21] = real[t, 21]
+    mask[t, 21] = True
+    smooth = keyframe_spike_metrics(real, target, mask)[0]
+    assert smooth["keyframe_spike_share"] == 0.0 and smooth["neighbor_excess_share"] == 0.0
+    # the same motion with the right wrist teleported 60 cm up on the keyframe frame only
+    spiky = real.copy()
+    spiky[t, 21, 1] += 0.6
+    target[t, 21] = spiky[t, 21]
+    bad = keyframe_spike_metrics(spiky, target, mask)[0]
+    assert bad["keyframe_spike_share"] == 1.0 and bad["max_keyframe_accel_m"] > 1.0
+    assert bad["neighbor_error_m"] > 0.5 and bad["neighbor_excess_share"] == 1.0
+    assert bad["bone_jump_m"] > 0.2  # the forearm stretches for one frame
+    assert bone_length_cv(real)[0] < 1e-4 < bone_length_cv(spiky)[0]
+    assert mean_acceleration(spiky)[0] > mean_acceleration(real)[0]
+    assert second_difference(real).shape == (1, 100, 22)
+    none = keyframe_spike_metrics(real, target, np.zeros_like(mask))[0]
+    assert none["num_keyframes"] == 0 and none["keyframe_spike_share"] is None
+
+
+def test_spike_thresholds_follow_the_issue():
+    thr = spike_thresholds()
+    assert thr.min() >= 0.03  # at least 3 cm allowed
+    assert thr[10] > thr[0] and thr[21] > thr[15]  # feet and wrists move faster than pelvis/head
+
+
+def test_two_bone_ik_keeps_bone_lengths():
+    hip = np.zeros((5, 3))
+    knee = np.tile([0.0, -0.38, 0.15], (5, 1))  # clearly in front of every hip-ankle line
+    ankle = np.stack([[0.1 * i, -0.7, 0.1] for i in range(5)])
+    new_knee = two_bone_ik(hip, knee, ankle, 0.39, 0.43)
+    assert np.allclose(np.linalg.norm(new_knee - hip, axis=-1), 0.39, atol=1e-6)
+    assert np.allclose(np.linalg.norm(ankle - new_knee, axis=-1), 0.43, atol=1e-6)
+    assert (new_knee[:, 2] > 0).all()  # bends towards the pole (the original knee), not backwards
+
+
+def test_foot_cleanup_locks_a_sliding_foot_and_keeps_controls(reference_dir: Path):
+    real = _walk(reference_dir)[:120].astype(np.float32)
+    sliding = real.copy()
+    # the left toe and ankle slide on the floor at 0.7 m/s over frames 40..60 (70 cm)
+    drift = np.clip((np.arange(120) - 40) / 20.0, 0.0, 1.0)[:, None] * np.array([0.0, 0.0, 0.7])
+    for j in (7, 10):
+        sliding[:, j] = real[40, j] + drift
+    sliding[:, 10, 1] = 0.02
+    before = foot_skating_ratio(sliding[None])[0]
+    cleaned, contacts = clean_feet(sliding)
+    after = foot_skating_ratio(cleaned[None])[0]
+    assert contacts["left"].any() and after < before
+    # thigh and shin keep the skeleton's lengths where the leg was moved
+    thigh = np.linalg.norm(cleaned[:, 4] - cleaned[:, 1], axis=-1)
+    moved = np.abs(cleaned[:, 10] - sliding[:, 10]).sum(-1) > 1e-4
+    assert moved.any() and np.allclose(thigh[moved], TARGET_BONE_LENGTHS[4], atol=2e-3)
+    # a controlled left foot stays exactly where it was
+    mask = np.zeros(sliding.shape, dtype=bool)
+    mask[45:55, 10] = True
+    pinned, _ = clean_feet(sliding, control_mask=mask)
+    assert np.array_equal(pinned[45:55, 10], sliding[45:55, 10])
+    assert np.array_equal(pinned[:, :4], sliding[:, :4])  # pelvis and hips never move
+    with pytest.raises(ValueError, match="joints"):
+        clean_feet(np.zeros((10, 21, 3)))
+    assert not detect_contacts(sliding + np.array([0, 2.0, 0]))["left"].any()  # feet in the air: no contact
+
+
+@pytest.fixture(scope="module")
+def tiny_pipe():
+    from omni.pipeline import OmniControlPipeline
+
+    return OmniControlPipeline.random_init(seed=0)
+
+
+def test_pipeline_reports_teleport_metrics_and_cleanup(tiny_pipe):
+    control = {"length": 40, "joints": {"right_wrist": [[20, 0.3, 1.4, 0.3]], "left_foot": [[10, 0.1, 0.0, 0.2]]}}
+    res = tiny_pipe.generate("a person waves", control=control, preset="fast", seed=0, foot_cleanup=True)
+    m = res.metrics[0]
+    for key in ("keyframe_spike_share", "max_keyframe_accel_m", "neighbor_error_m", "bone_length_cv",
+                "mean_acceleration"):
+        assert key in m and m[key] is not None and np.isfinite(m[key])
+    assert res.settings["foot_cleanup"] is True
+    # the controlled left foot was not moved by the cleanup: its error is the guidance's own
+    plain = tiny_pipe.generate("a person waves", control=control, preset="fast", seed=0)
+    assert np.allclose(res.joints[0, 10, 10], plain.joints[0, 10, 10])
+    with pytest.raises(ValueError, match="foot_cleanup"):
+        tiny_pipe.generate("x", preset="fast", foot_cleanup="yes")
