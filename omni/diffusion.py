@@ -216,7 +216,8 @@ def sample(denoise_fn: Denoiser, shape: tuple[int, ...], diffusion: GaussianDiff
            guide_fn: GuideFn | None = None, guide_on: Literal["mean", "x_t"] = "mean",
            callback: Callable[[StepInfo], bool | None] | None = None,
            generator: torch.Generator | None = None, device: torch.device | str = "cpu",
-           noise: torch.Tensor | None = None, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+           noise: torch.Tensor | None = None, dtype: torch.dtype = torch.float32,
+           init: torch.Tensor | None = None, start: int | None = None) -> torch.Tensor:
     """Run the reverse process from pure noise and return x₀ ``shape`` (e.g. ``[B, T, 263]``).
 
     * ``denoise_fn(x_t, t_original [B] long) -> x0_hat`` (same shape as x_t).
@@ -228,6 +229,9 @@ def sample(denoise_fn: Denoiser, shape: tuple[int, ...], diffusion: GaussianDiff
     * ``callback(StepInfo)`` runs once per step after the update; returning ``False`` raises
       :class:`SamplingCancelled`.
     * ``generator`` makes the run reproducible; ``noise`` optionally gives the initial x_T.
+    * ``init`` (a clean x₀, ``shape``) with ``start`` (an index of this diffusion, < its
+      ``num_timesteps``) starts from ``q_sample(init, start)`` instead of pure noise and runs the
+      ``start + 1`` remaining steps (SDEdit-style; retrieval-augmented sampling).
     """
     if sampler not in ("ddpm", "ddim"):
         raise ValueError(f"sampler must be 'ddpm' or 'ddim', got {sampler!r}")
@@ -244,7 +248,18 @@ def sample(denoise_fn: Denoiser, shape: tuple[int, ...], diffusion: GaussianDiff
     else:
         x = _randn(shape, generator, device, dtype)
     d = diffusion
-    total = d.num_timesteps
+    first = d.num_timesteps - 1
+    if (init is None) != (start is None):
+        raise ValueError("init and start go together (a clean x0 and the step to noise it to)")
+    if init is not None:
+        if tuple(init.shape) != shape:
+            raise ValueError(f"init shape {tuple(init.shape)} differs from shape {shape}")
+        if isinstance(start, bool) or not isinstance(start, int) or not 0 <= start < d.num_timesteps:
+            raise ValueError(f"start must be an int in 0..{d.num_timesteps - 1}, got {start!r}")
+        ab = float(d.alphas_cumprod[start])
+        x = math.sqrt(ab) * init.to(device=device, dtype=dtype) + math.sqrt(1.0 - ab) * x
+        first = start
+    total = first + 1
     for step, i in enumerate(reversed(range(total))):
         t_orig = d.timestep_map[i]
         info = StepInfo(step=step, total=total, t=i, t_original=t_orig, variance=d.variance(i),

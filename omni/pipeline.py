@@ -6,11 +6,15 @@
 
 Presets bundle sampler, steps, CFG scale and the spatial-guidance config:
 
-| preset  | sampler | steps | cfg | guidance |
-|---|---|---|---|---|
-| fast    | DDPM    | 20    | 2.5 | ``GuidanceConfig.fast()``  (L-BFGS, tol 1 cm) |
-| default | DDPM    | 50    | 2.5 | ``GuidanceConfig.default()`` (L-BFGS, tol 5 mm) |
-| paper   | DDPM    | 1000  | 2.5 | ``GuidanceConfig.paper()`` (the official code exactly) |
+| preset  | sampler | steps | cfg | guidance | start |
+|---|---|---|---|---|---|
+| fast    | DDPM    | 20    | 2.5 | ``GuidanceConfig.fast()``  (L-BFGS, tol 1 cm, spike-free) | auto |
+| default | DDPM    | 50    | 2.5 | ``GuidanceConfig.default()`` (L-BFGS, tol 5 mm, spike-free) | auto |
+| paper   | DDPM    | 1000  | 2.5 | ``GuidanceConfig.paper()`` (the official code exactly) | noise |
+
+Start (``init=``): ``noise`` is the paper's pure Gaussian noise; ``retrieval`` starts from the
+real bank clip that best matches the prompt, noised to ``init_strength`` of the steps
+(:mod:`omni.retrieval`); ``auto`` is retrieval when the checkpoint ships a bank, else noise.
 
 Length precedence: an explicit ``length=`` argument, else the control's ``"length"``, else 196;
 an explicit length that differs from the control's own raises ``ValueError``.
@@ -52,9 +56,9 @@ from omni.motion.representation import TARGET_OFFSETS, features_to_joints
 __all__ = ["OmniControlPipeline", "GenerationResult", "GenerationCancelled", "PRESETS", "default_norms"]
 
 PRESETS: dict[str, dict[str, Any]] = {
-    "fast": {"sampler": "ddpm", "steps": 20, "cfg_scale": 2.5, "eta": 0.0, "guidance": "fast"},
-    "default": {"sampler": "ddpm", "steps": 50, "cfg_scale": 2.5, "eta": 0.0, "guidance": "default"},
-    "paper": {"sampler": "ddpm", "steps": 1000, "cfg_scale": 2.5, "eta": 0.0, "guidance": "paper"},
+    "fast": {"sampler": "ddpm", "steps": 20, "cfg_scale": 2.5, "eta": 0.0, "guidance": "fast", "init": "auto"},
+    "default": {"sampler": "ddpm", "steps": 50, "cfg_scale": 2.5, "eta": 0.0, "guidance": "default", "init": "auto"},
+    "paper": {"sampler": "ddpm", "steps": 1000, "cfg_scale": 2.5, "eta": 0.0, "guidance": "paper", "init": "noise"},
 }
 # overrides accepted by generate(): name -> GuidanceConfig field it sets (None: a sampler setting)
 _OVERRIDES: dict[str, str | None] = {
@@ -62,9 +66,14 @@ _OVERRIDES: dict[str, str | None] = {
     "guidance_rule": "rule", "guidance_iters": "iters_early", "guidance_iters_late": "iters_late",
     "guidance_late_threshold": "late_threshold", "guidance_lr": "lr", "guidance_strength": "scale",
     "guidance_tol": "tol", "guidance_variable": "variable", "zero_frame0": "zero_frame0",
-    "realism": None,
+    "guidance_smooth_frames": "smooth_frames", "guidance_bone_weight": "bone_weight",
+    "guidance_despike_frames": "despike_frames",
+    "realism": None, "foot_cleanup": None, "init": None, "init_strength": None,
 }
+INITS = ("noise", "retrieval", "auto")  # auto: retrieval when the model has a bank, else noise
 MAX_SAMPLES = 64
+DEFAULT_INIT_STRENGTH = 0.5  # init="retrieval": noise the retrieved clip to this share of the steps
+RETRIEVAL_MARGIN = 0.05      # clips within this caption similarity of the best are equally good starts
 
 
 class GenerationCancelled(RuntimeError):
@@ -78,7 +87,10 @@ class GenerationResult:
     joints ``(N, T, 22, 3)`` float32 metres; features ``(N, T, 263)`` un-normalised;
     target / target_mask ``(T, 22, 3)`` (zeros / False without control);
     keyframe_errors[i] = ``[{"joint", "frame", "error_m", "axes"}]`` for sample i;
-    metrics[i] = ``{"mean_error_m", "max_error_m", "foot_skating_ratio", "num_keyframes"}``.
+    metrics[i] = ``{"mean_error_m", "max_error_m", "foot_skating_ratio", "num_keyframes",
+    "keyframe_spike_share", "max_keyframe_accel_m", "neighbor_error_m", "bone_length_cv",
+    "mean_acceleration"}`` (see :mod:`omni.eval.smoothness`; the keyframe ones are None without
+    keyframes).
     """
     joints: np.ndarray
     features: np.ndarray
@@ -99,6 +111,15 @@ class GenerationResult:
                            "control": self.control.to_dict() if self.control else None,
                            "keyframe_errors": self.keyframe_errors, "metrics": self.metrics,
                            "settings": self.settings}, indent=indent, default=_json_default)
+
+
+def _stoppable(fn: Callable[..., Any], should_stop: Callable[[], bool]) -> Callable[..., Any]:
+    """``fn`` that first raises :class:`SamplingCancelled` when ``should_stop()`` is true."""
+    def checked(*args: Any, **kwargs: Any) -> Any:
+        if should_stop():
+            raise SamplingCancelled("sampling cancelled during spatial guidance")
+        return fn(*args, **kwargs)
+    return checked
 
 
 def _json_default(obj: Any) -> Any:
@@ -147,8 +168,9 @@ class OmniControlPipeline:
 
     def __init__(self, model: torch.nn.Module, feature_norm: FeatureNorm, hint_norm: HintNorm,
                  text_encoder: Any, *, device: str | torch.device | None = None,
-                 pad_to_max: bool | None = None, meta: dict | None = None) -> None:
+                 pad_to_max: bool | None = None, meta: dict | None = None, retrieval_bank: Any = None) -> None:
         self.device = _pick_device(device)
+        self.retrieval_bank = retrieval_bank  # omni.retrieval.RetrievalBank for init="retrieval"
         self.model = model.to(self.device).eval()
         self.config = model.config
         self.feature_norm, self.hint_norm, self.text_encoder = feature_norm, hint_norm, text_encoder
@@ -159,7 +181,6 @@ class OmniControlPipeline:
         self.meta = dict(meta or {})
         self._base_diffusion = GaussianDiffusion(1000, "cosine")
         self._diffusions: dict[int, GaussianDiffusion] = {}
-        self._text_cache: dict[str, torch.Tensor] = {}
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -174,11 +195,16 @@ class OmniControlPipeline:
             hint = (" (the default model is not shipped yet: train one with `python -m omni train`, "
                     "pass a checkpoint path, or use OmniControlPipeline.random_init())") if path is None else ""
             raise ValueError(f"checkpoint: no checkpoint folder at {folder}{hint}")
+        from omni.retrieval import RetrievalBank
+
         dev = _pick_device(device)
         ckpt = load_checkpoint(folder, device=dev)
         meta = dict(ckpt.meta or {})
+        bank = (RetrievalBank.load(folder, ckpt.text_encoder_name, ckpt.feature_norm)
+                if RetrievalBank.exists(folder) else None)
         return cls(ckpt.model, ckpt.feature_norm, ckpt.hint_norm, shared_text_encoder(ckpt.text_encoder_name),
-                   device=dev, pad_to_max=meta.get("pad_to_max"), meta={**meta, "checkpoint": str(folder)})
+                   device=dev, pad_to_max=meta.get("pad_to_max"), meta={**meta, "checkpoint": str(folder)},
+                   retrieval_bank=bank)
 
     @classmethod
     def random_init(cls, config: Any = None, text_encoder: str | Any = "minilm",
@@ -220,10 +246,16 @@ class OmniControlPipeline:
         return self._diffusions[steps]
 
     def encode_text(self, text: str) -> torch.Tensor:
-        """``[1, D]`` embedding on the pipeline's device (cached per string)."""
-        if text not in self._text_cache:
-            self._text_cache[text] = self.text_encoder.encode([text]).to(self.device)
-        return self._text_cache[text]
+        """The model's text condition on the pipeline's device: ``[1, D]`` pooled, or
+        ``[1, 1 + text_tokens, D]`` for a word-token model (the encoder caches per string)."""
+        return self.encode_texts([text])
+
+    def encode_texts(self, texts: list[str]) -> torch.Tensor:
+        """``[B, D]`` (or ``[B, 1 + text_tokens, D]``) text conditions on the pipeline's device."""
+        tokens = getattr(self.config, "text_tokens", 0)
+        if tokens:
+            return self.text_encoder.encode_condition(list(texts), tokens).to(self.device)
+        return self.text_encoder.encode(list(texts)).to(self.device)
 
     def decode(self, x: torch.Tensor) -> torch.Tensor:
         """Normalised ``[B, T, 263]`` → joints ``[B, T, 22, 3]`` metres."""
@@ -259,7 +291,7 @@ class OmniControlPipeline:
             n = sk.MAX_FRAMES if length is None else int(length)
             if not sk.MIN_FRAMES <= n <= sk.MAX_FRAMES:
                 raise ValueError(f"length: {n} frames is outside {sk.MIN_FRAMES}..{sk.MAX_FRAMES}")
-        settings = {k: v for k, v in PRESETS[preset].items() if k != "guidance"}
+        settings = {k: v for k, v in PRESETS[preset].items() if k not in ("guidance", "init")}
         if steps is not None:
             settings["steps"] = int(steps)
         for key in ("cfg_scale", "sampler", "eta"):
@@ -276,6 +308,22 @@ class OmniControlPipeline:
         if not isinstance(realism, (bool, np.bool_)):
             raise ValueError(f"realism: must be True or False, got {realism!r}")
         settings["realism"] = bool(realism)
+        cleanup = overrides.get("foot_cleanup", False)
+        if not isinstance(cleanup, (bool, np.bool_)):
+            raise ValueError(f"foot_cleanup: must be True or False, got {cleanup!r}")
+        settings["foot_cleanup"] = bool(cleanup)
+        init = overrides.get("init", PRESETS[preset]["init"])
+        if init not in INITS:
+            raise ValueError(f"init: must be one of {', '.join(INITS)}, got {init!r}")
+        if init == "auto":
+            init = "retrieval" if self.retrieval_bank is not None else "noise"
+        if init == "retrieval" and self.retrieval_bank is None:
+            raise ValueError("init: 'retrieval' needs a retrieval bank beside the model "
+                             "(python -m omni build-bank --checkpoint DIR --data DIR)")
+        strength = overrides.get("init_strength", DEFAULT_INIT_STRENGTH)
+        if isinstance(strength, bool) or not isinstance(strength, (int, float)) or not 0 < strength <= 1:
+            raise ValueError(f"init_strength: must be a number in (0, 1], got {strength!r}")
+        settings["init"], settings["init_strength"] = init, float(strength)
         guidance = overrides.get("guidance", PRESETS[preset]["guidance"])
         if isinstance(guidance, str) and guidance.lower() == "none":
             guidance = None
@@ -300,6 +348,7 @@ class OmniControlPipeline:
     def generate(self, text: str, control: Any = None, length: int | None = None, seed: int = 0,
                  num_samples: int = 1, preset: str = "default", steps: int | None = None,
                  progress: Callable[[int, int, np.ndarray], bool | None] | None = None,
+                 should_stop: Callable[[], bool] | None = None,
                  **overrides: Any) -> GenerationResult:
         """Generate ``num_samples`` motions of ``text`` under ``control``.
 
@@ -311,7 +360,11 @@ class OmniControlPipeline:
         guidance_iters_late, guidance_late_threshold, guidance_lr, guidance_strength (the
         official numerator 20), guidance_tol, guidance_variable ('mu' | 'x_t'), zero_frame0,
         realism (False: the network sees no hint; spatial guidance still uses the targets).
+        should_stop() → True cancels (:class:`GenerationCancelled`) within one network pass or
+        one guidance iteration, so a 500-iteration step of the ``paper`` preset stops at once.
         """
+        if should_stop is not None and not callable(should_stop):
+            raise ValueError("should_stop: must be callable() -> bool or None")
         spec, n, settings, gcfg = self.check_inputs(text, control, length, seed, num_samples, preset,
                                                     steps, progress, overrides)
         t_start = time.perf_counter()
@@ -331,26 +384,40 @@ class OmniControlPipeline:
         if self.config.use_padding_mask and frames != n:
             frame_mask = (torch.arange(frames, device=dev) < n).expand(nb, frames)
         has_text = bool(text.strip())
-        text_emb = self.encode_text(text).expand(nb, -1) if has_text else None
+        text_emb = None
+        if has_text:
+            one = self.encode_text(text)
+            text_emb = one.expand(nb, *one.shape[1:])
         # Without text both CFG passes are identical: run only one.
         cfg_scale = float(settings["cfg_scale"]) if has_text else 1.0
         denoiser = ClassifierFreeDenoiser(self.model, text_emb, model_hint, model_mask, scale=cfg_scale,
                                           frame_mask=frame_mask)
         guide = SpatialGuidance(gcfg, self.feature_norm, self.hint_norm) if gcfg is not None else None
+        if guide is not None and should_stop is not None:
+            guide.decode = _stoppable(guide.decode, should_stop)   # guidance decodes once per iteration
         use_guide = guide is not None and bool(mask_np.any())
         diffusion = self.diffusion(settings["steps"])
 
         def callback(info: StepInfo) -> bool | None:
+            if should_stop is not None and should_stop():
+                return False
+            if progress is None:
+                return None
             preview = self.decode(info.x0_hat[:, :n]).detach().cpu().numpy()
             return progress(info.step + 1, info.total, preview)
 
         generator = torch.Generator(device="cpu").manual_seed(int(seed))  # CPU noise: same on any device
+        init_x0, start, init_report = None, None, None
+        if settings["init"] == "retrieval":
+            init_x0, init_report = self.retrieval_init(text, n, nb, int(seed), frames)
+            start = max(0, min(diffusion.num_timesteps - 1,
+                               int(round(settings["init_strength"] * diffusion.num_timesteps)) - 1))
         try:
-            x0 = sample(denoiser, (nb, frames, self.config.num_features), diffusion,
+            x0 = sample(denoiser, (nb, frames, self.config.num_features), diffusion, init=init_x0, start=start,
                         sampler=settings["sampler"], eta=float(settings["eta"]),
                         guide_fn=guide.guide_fn(target, mask) if use_guide else None,
                         guide_on="x_t" if gcfg is not None and gcfg.variable == "x_t" else "mean",
-                        callback=callback if progress is not None else None,
+                        callback=callback if (progress is not None or should_stop is not None) else None,
                         generator=generator, device=dev)
         except SamplingCancelled as err:
             raise GenerationCancelled(str(err)) from err
@@ -358,6 +425,10 @@ class OmniControlPipeline:
             features = self.feature_norm.denormalize(x0[:, :n])
             joints = features_to_joints(features)
         joints_np = joints.float().cpu().numpy().astype(np.float32)
+        features_np = features.float().cpu().numpy().astype(np.float32)
+        if settings["foot_cleanup"]:  # joints only: features stay the model's output
+            from omni.motion.foot_cleanup import clean_feet
+            joints_np = np.stack([clean_feet(j, f, mask_np)[0] for j, f in zip(joints_np, features_np)])
         elapsed = time.perf_counter() - t_start
         kf_errors, metrics = self._control_report(joints_np, target_np, mask_np, spec)
         settings.update({
@@ -365,12 +436,13 @@ class OmniControlPipeline:
             "length": n, "model_frames": frames, "device": str(dev),
             "text_encoder": getattr(self.text_encoder, "name", type(self.text_encoder).__name__),
             "guidance": None if gcfg is None else gcfg.to_dict(), "guidance_applied": use_guide,
+            **({"retrieved": init_report} if init_report is not None else {}),
             "guidance_iterations": guide.stats.total_iterations if use_guide else 0,
             "model": self.config.to_dict() if hasattr(self.config, "to_dict") else str(self.config),
             "timing": {"total_s": round(elapsed, 4), "per_sample_s": round(elapsed / nb, 4)},
             **({"checkpoint": self.meta["checkpoint"]} if "checkpoint" in self.meta else {}),
         })
-        return GenerationResult(joints=joints_np, features=features.float().cpu().numpy().astype(np.float32),
+        return GenerationResult(joints=joints_np, features=features_np,
                                 text=text, length=n, fps=sk.FPS, control=spec, target=target_np,
                                 target_mask=mask_np, keyframe_errors=kf_errors, metrics=metrics, settings=settings)
 
@@ -412,7 +484,7 @@ class OmniControlPipeline:
                 raise ValueError(f"mask: sample {i} has a keyframe at frame {f}, at or beyond its length "
                                  f"{int(lens[i])}")
         model_hint, model_mask = self._realism_inputs(hint * mask, mask, settings["realism"])
-        emb = self.text_encoder.encode(list(texts)).to(dev)
+        emb = self.encode_texts(list(texts))
         denoiser = ClassifierFreeDenoiser(self.model, emb, model_hint, model_mask,
                                           scale=float(settings["cfg_scale"]), frame_mask=frame_mask)
         guide = SpatialGuidance(gcfg, self.feature_norm, self.hint_norm) if gcfg is not None else None
@@ -425,6 +497,39 @@ class OmniControlPipeline:
         if frame_mask is not None:
             x0 = x0 * frame_mask[..., None]  # frames past a length were never seen: report zeros
         return x0
+
+    def retrieval_init(self, text: str, length: int, num_samples: int, seed: int, frames: int
+                       ) -> tuple[torch.Tensor, list[dict[str, Any]]]:
+        """Clean starting motions for ``init="retrieval"``: normalised ``[N, frames, 263]`` (zero
+        past ``length``) from the bank clips that best match ``text``, one per sample (a seeded
+        pick among the best 8 that score within ``RETRIEVAL_MARGIN`` of the best; a random
+        ``length``-frame window, or the clip time-stretched when it is shorter), and what was used
+        (clip id, mirrored, caption, score, window)."""
+        from omni.motion.representation import joints_to_features
+
+        bank = self.retrieval_bank
+        pooled = self.text_encoder.encode([text])[0] if text.strip() else torch.zeros(self.config.text_dim)
+        matches = bank.query(pooled, k=8, min_length=length + 1, margin=RETRIEVAL_MARGIN)
+        matches = [m for m in matches if m.score >= matches[0].score - RETRIEVAL_MARGIN]
+        rng = np.random.default_rng([seed, 7])
+        out = torch.zeros(num_samples, frames, self.config.num_features)
+        report = []
+        for i in range(num_samples):
+            m = matches[int(rng.integers(len(matches)))]
+            joints = bank.joints(m.clip, m.mirror)
+            if len(joints) >= length + 1:
+                a = int(rng.integers(0, len(joints) - length))
+                window, how = joints[a:a + length + 1], f"frames {a}..{a + length}"
+            else:  # stretch in time to length + 1 frames (linear interpolation)
+                src = np.linspace(0, len(joints) - 1, length + 1)
+                lo = np.floor(src).astype(int)
+                hi, w = np.minimum(lo + 1, len(joints) - 1), (src - lo)[:, None, None]
+                window, how = (1 - w) * joints[lo] + w * joints[hi], f"stretched {len(joints)} -> {length + 1} frames"
+            feats = joints_to_features(window)  # (length, 263), re-origined and facing +z
+            out[i, :length] = torch.as_tensor(self.feature_norm.normalize(feats), dtype=torch.float32)
+            report.append({"clip": m.clip_id, "mirrored": m.mirror, "caption": m.caption,
+                           "score": round(m.score, 4), "window": how})
+        return out.to(self.device), report
 
     @property
     def generates_per_length(self) -> bool:
@@ -459,10 +564,14 @@ class OmniControlPipeline:
                         ) -> tuple[list[list[dict[str, Any]]], list[dict[str, Any]]]:
         """Per-keyframe errors (over the constrained axes) and per-sample summary metrics."""
         from omni.eval.metrics import foot_skating_ratio
+        from omni.eval.smoothness import bone_length_cv, keyframe_spike_metrics, mean_acceleration
 
         err = np.linalg.norm((joints - target[None]) * mask[None], axis=-1)   # (N, T, 22)
         frames, jts = np.nonzero(mask.any(-1))
         skating = foot_skating_ratio(joints)
+        # What the keyframe error alone hides: spikes at keyframes, neighbours off target, bones.
+        spikes = keyframe_spike_metrics(joints, target, mask)
+        cv, accel = bone_length_cv(joints), mean_acceleration(joints)
         names = sk.JOINT_NAMES
         kf_errors, metrics = [], []
         for i in range(joints.shape[0]):
@@ -472,5 +581,9 @@ class OmniControlPipeline:
             kf_errors.append(rows)
             metrics.append({"mean_error_m": float(e.mean()) if len(e) else None,
                             "max_error_m": float(e.max()) if len(e) else None,
-                            "foot_skating_ratio": float(skating[i]), "num_keyframes": int(len(e))})
+                            "foot_skating_ratio": float(skating[i]), "num_keyframes": int(len(e)),
+                            "keyframe_spike_share": spikes[i]["keyframe_spike_share"],
+                            "max_keyframe_accel_m": spikes[i]["max_keyframe_accel_m"],
+                            "neighbor_error_m": spikes[i]["neighbor_error_m"],
+                            "bone_length_cv": float(cv[i]), "mean_acceleration": float(accel[i])})
         return kf_errors, metrics
