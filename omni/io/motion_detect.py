@@ -248,6 +248,8 @@ def resample(x: np.ndarray, src_fps: float, dst_fps: float) -> np.ndarray:
     """
     n_src = x.shape[0]
     duration = (n_src - 1) / src_fps
+    # BVH frame times are rounded (0.0333333 s for 30 fps), so a take whose end falls exactly on
+    # an output frame may lose that last frame; the dataset was built so, keep it bit-identical.
     n_out = int(np.floor(duration * dst_fps + 1e-6)) + 1
     pos = np.arange(n_out) * (src_fps / dst_fps)  # fractional source frame index
     lo = np.minimum(np.floor(pos).astype(np.int64), n_src - 1)

@@ -109,6 +109,13 @@ def _check_number(value: Any, name: str, allow_none: bool = True) -> None:
         raise ValueError(f"{name} must be a positive number{' or None' if allow_none else ''}, got {value!r}")
 
 
+def snap_fps(fps: float) -> float:
+    """A frame rate from a rounded ``Frame Time`` (0.0333333 s -> 30.000003 fps) snapped to the
+    whole number it stands for (within 0.01 %); others unchanged (29.97 stays 29.97)."""
+    whole = round(fps)
+    return float(whole) if whole > 0 and abs(fps - whole) <= 1e-4 * whole else float(fps)
+
+
 def _sniff(path: Path) -> str:
     """'bvh' or 'npy' from the content (gzip is opened), else from the suffix."""
     import gzip
@@ -225,6 +232,7 @@ def import_bvh(path: str | os.PathLike, joint_map: Mapping[str, JointSpec] | str
     joints = np.einsum("ij,fjc->fic", choice.weights, bvh.forward_kinematics())
     real = {n for n, end in zip(bvh.joint_names, bvh.is_end_site) if not end}
     ours = choice.name == "smplx" and real == set(sk.JOINT_NAMES)
+    # Resample with the file's exact rate (the dataset's bits stay as they were); report it snapped.
     joints, info = _finish(joints, bvh.fps, fps, where, up=up_axis, scale=scale, default_unit=None,
                            trim=(not ours) if trim_tpose is None else bool(trim_tpose), floor=floor, ours=ours)
     root = int(np.flatnonzero(bvh.parents < 0)[0])
@@ -236,8 +244,9 @@ def import_bvh(path: str | os.PathLike, joint_map: Mapping[str, JointSpec] | str
                         else "(no position channels: it is the root's position)"))
     if ours:
         notes.append("written by OmniControl Studio (our 22 joint names): coordinates kept")
+    info["fps"] = snap_fps(info["fps"])
     return ImportedMotion(joints.astype(np.float32), info["fps"], _report(
-        where, "bvh", bvh.num_frames, bvh.fps, joints, info, choice.name, choice.reason, choice.mapping,
+        where, "bvh", bvh.num_frames, snap_fps(bvh.fps), joints, info, choice.name, choice.reason, choice.mapping,
         root_offset=offset, notes=notes, details=choice.details))
 
 
