@@ -16,6 +16,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train-evaluator": ("omni.commands.train_evaluator", "train the text-motion evaluator used for FID / R-precision"),
     "convert-official": ("omni.commands.convert_official", "convert a released OmniControl .pt checkpoint to our format"),
     "validate-control": ("omni.commands.validate_control", "check a control JSON file and print its errors"),
+    "import-motion": ("omni.commands.import_motion", "import a BVH / joints / features file as the 22 joints, with a report"),
+    "use-motion": ("omni.commands.use_motion", "use a motion as control (follow / inbetween / edit), optionally generate"),
 }
 
 

@@ -425,3 +425,18 @@ def combine(*specs: ControlSpec) -> ControlSpec:
               for name, by_frame in merged.items()}
     return ControlSpec(joints=joints, length=lengths.pop() if lengths else None,
                        text=texts[0] if texts else None)
+
+
+# Builders that take a motion (an imported take or joints): follow it, in-between its poses, edit
+# it. They live in omni/control_from_motion.py, which builds on ControlSpec: resolved lazily
+# (PEP 562) so either module can be imported first.
+_MOTION_BUILDERS = ("follow_motion", "inbetween_motion", "edit_motion", "MotionEdit")
+__all__ += list(_MOTION_BUILDERS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _MOTION_BUILDERS:
+        from omni import control_from_motion
+
+        return getattr(control_from_motion, name)
+    raise AttributeError(f"module 'omni.control' has no attribute {name!r}")
