@@ -10,7 +10,7 @@ Three uses, each a :class:`~omni.control.ControlSpec` builder (re-exported by ``
 * :func:`edit_motion` -- keep the motion outside a time window (and/or on chosen joints) and
   regenerate the rest: a :class:`MotionEdit` whose ``control`` keys every kept joint at every
   kept frame (the in-painting use of MDM / OmniControl through spatial control) and whose
-  :meth:`MotionEdit.apply` puts the kept part back exactly with a seamless join.
+  :meth:`MotionEdit.apply` puts the kept part back exactly and crossfades into each join.
 
 The model generates in the HumanML3D frame (metres, y up, floor at y = 0, the pelvis at the x-z
 origin facing +z at frame 0, 20 fps), so the motion is first put there (:func:`model_frame`):
@@ -23,7 +23,7 @@ that the source frame that becomes frame 0 of the new motion is at the origin fa
     res = pipe.generate("a person walks like a zombie", control=spec)
     edit = edit_motion(m, window=(60, 100))                 # regenerate frames 60..100
     res = pipe.generate("a person jumps", control=edit.control)
-    joints = edit.apply(res.joints)                         # kept frames exact, joins blended
+    joints = edit.apply(res.joints)                         # kept frames exact, joins crossfaded
 """
 from __future__ import annotations
 
@@ -213,10 +213,11 @@ class MotionEdit:
     def apply(self, generated: np.ndarray) -> np.ndarray:
         """Composite: kept joints/frames from the original, the rest generated, the joins blended.
 
-        generated (T, 22, 3) or (N, T, 22, 3) -> same shape, float32. At each window border the
-        gap between the original and the generated motion at the last kept frame is added to the
-        regenerated frames next to it, fading out linearly over ``blend`` frames, so the result is
-        continuous there (MDM-style in-painting keeps the known part; this keeps it exactly).
+        generated (T, 22, 3) or (N, T, 22, 3) -> same shape, float32. Over the first and last
+        ``blend`` regenerated frames of the window the result crossfades from the original motion
+        into the generated one (smoothstep weights), so positions *and* velocities carry on from
+        the kept part: pasting the kept part back alone leaves the model's change of speed at
+        the border (benchmarks/motion_uses.py measures both).
         """
         g = np.asarray(generated, dtype=np.float64)
         single = g.ndim == 3
@@ -224,41 +225,54 @@ class MotionEdit:
         if g.shape[1:] != self.original.shape:
             raise ValueError(f"generated: expected shape (N, {self.length}, 22, 3), got {np.asarray(generated).shape}")
         out = g.copy()
-        free = ~self.keep.all(0)                                      # joints not kept at every frame
         if self.window is not None and self.blend > 0:
             a, b = self.window
+            weight = np.zeros(self.length)                              # share of the original, per frame
             for border, step in ((a - 1, 1), (b + 1, -1)):
                 if not 0 <= border < self.length:
                     continue
-                gap = self.original[border] - g[:, border]            # (N, 22, 3)
                 for i in range(1, self.blend + 1):
                     f = border + step * i
                     if not a <= f <= b:
                         break
-                    w = 1.0 - i / (self.blend + 1)
-                    out[:, f, free] += w * gap[:, free]
+                    t = i / (self.blend + 1)
+                    weight[f] = max(weight[f], 1.0 - (3 * t * t - 2 * t ** 3))
+            w = weight[None, :, None, None]
+            out = w * self.original[None] + (1.0 - w) * g
         out[:, self.keep] = self.original[self.keep]
         return (out[0] if single else out).astype(np.float32)
 
     def join_report(self, composited: np.ndarray) -> dict[str, Any]:
-        """How seamless the joins are: the largest joint step (m) across each border of the
-        window against the original's 99th-percentile per-frame step. composited (T, 22, 3)."""
+        """How seamless the joins are, per border of the window: the largest joint step (m per
+        frame) across it and the largest joint acceleration (second difference, m per frame²)
+        around it, against the original's and the composite's own 99th percentiles (a seamless
+        join is no faster or jerkier than the rest). composited (T, 22, 3) or (N, T, 22, 3)."""
         c = np.asarray(composited, dtype=np.float64)
         c = c[0] if c.ndim == 4 else c
-        typical = float(np.percentile(np.linalg.norm(np.diff(self.original, axis=0), axis=-1).max(-1), 99))
+
+        def steps(x: np.ndarray) -> np.ndarray:
+            return np.linalg.norm(np.diff(x, axis=0), axis=-1).max(-1)            # (T-1,)
+
+        def accels(x: np.ndarray) -> np.ndarray:
+            return np.linalg.norm(x[2:] - 2 * x[1:-1] + x[:-2], axis=-1).max(-1)  # (T-2,), centred at 1..T-2
+
         joins = []
         if self.window is not None:
             a, b = self.window
             for k in (a - 1, b):
                 if 0 <= k < self.length - 1:
-                    joins.append({"frames": [k, k + 1],
-                                  "max_step_m": float(np.linalg.norm(c[k + 1] - c[k], axis=-1).max())})
-        return {"joins": joins, "original_p99_step_m": typical, "kept_frames": int(self.keep.any(1).sum()),
-                "regenerated_frames": int((~self.keep).any(1).sum())}
+                    around = [f - 1 for f in (k, k + 1) if 1 <= f <= self.length - 2]
+                    joins.append({"frames": [k, k + 1], "max_step_m": float(steps(c[k:k + 2])[0]),
+                                  "max_accel_m": float(accels(c)[around].max()) if around else None})
+        return {"joins": joins,
+                "original_p99_step_m": float(np.percentile(steps(self.original), 99)),
+                "original_p99_accel_m": float(np.percentile(accels(self.original), 99)) if self.length > 2 else None,
+                "composite_p99_accel_m": float(np.percentile(accels(c), 99)) if self.length > 2 else None,
+                "kept_frames": int(self.keep.any(1).sum()), "regenerated_frames": int((~self.keep).any(1).sum())}
 
 
 def edit_motion(motion: Any, window: tuple[int, int] | None = None, *, keep_joints: Iterable[str | int] = (),
-                start: int = 0, end: int | None = None, every: int = 1, blend: int = 4,
+                start: int = 0, end: int | None = None, every: int = 1, blend: int = 6,
                 retarget: bool = True) -> MotionEdit:
     """Keep source frames ``start..end`` (the clip, <= 196 frames, frame ``start`` -> 0) outside
     ``window`` (clip frames ``(a, b)`` inclusive, regenerated) and ``keep_joints`` at every frame.

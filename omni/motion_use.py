@@ -19,7 +19,7 @@ length         follow / inbetween: the new motion's length (default: just long e
                an in-between with a length spreads its poses over it)
 window         edit: ``[from, to]`` seconds of the clip (relative to ``start``) to regenerate
 keep_joints    edit: joints kept over the whole clip
-blend          edit: frames over which each join is blended (default 4)
+blend          edit: frames over which each join is crossfaded (default 6)
 retarget       put the motion on the model's skeleton first (default true)
 =============  ==========================================================================
 """
@@ -57,7 +57,7 @@ class MotionUse:
     length: float | None = None
     window: tuple[float, float] | None = None
     keep_joints: tuple[str, ...] = ()
-    blend: int = 4
+    blend: int = 6
     retarget: bool = True
 
     # ------------------------------------------------------------------ parsing
@@ -126,7 +126,7 @@ class MotionUse:
                   at=seconds("at", data.get("at", 0.0), allow_none=False), times=pair("times", data.get("times")),
                   length=seconds("length", data.get("length")), window=window,
                   keep_joints=names("keep_joints", data.get("keep_joints")) or (),
-                  blend=whole("blend", data.get("blend", 4), 0), retarget=retarget)
+                  blend=whole("blend", data.get("blend", 6), 0), retarget=retarget)
         if out.end is not None and out.end < out.start:
             raise ValueError(f"motion_use.end: {out.end} s is before start ({out.start} s)")
         if use == "edit" and window is None and not out.keep_joints:

@@ -100,9 +100,12 @@ def test_edit_motion_control_and_seamless_composite(walk) -> None:
     assert out.shape == generated.shape and out.dtype == np.float32
     np.testing.assert_array_equal(out[:, :40], np.broadcast_to(edit.original[:40], out[:, :40].shape))
     np.testing.assert_array_equal(out[:, 71:], np.broadcast_to(edit.original[71:], out[:, 71:].shape))
-    # the join: the 20 cm gap fades out over `blend` frames instead of jumping at frame 40
-    offset_x = out[0, 40:46, 0, 0] - edit.original[40:46, 0, 0]
-    np.testing.assert_allclose(offset_x, [0.04, 0.08, 0.12, 0.16, 0.2, 0.2], atol=1e-5)
+    # the join: a smoothstep crossfade from the original into the generated motion over `blend` frames
+    t = np.arange(1, 7) / 7
+    offset_x = out[0, 40:47, 0, 0] - edit.original[40:47, 0, 0]
+    np.testing.assert_allclose(offset_x, 0.2 * np.append(3 * t ** 2 - 2 * t ** 3, 1.0), atol=1e-5)
+    np.testing.assert_allclose(out[0, 64:71, 0, 0] - edit.original[64:71, 0, 0],
+                               0.2 * np.append(1.0, (3 * t ** 2 - 2 * t ** 3)[::-1]), atol=1e-5)
     rep = edit.join_report(out[0])
     assert rep["kept_frames"] == 89 and rep["regenerated_frames"] == 31 and len(rep["joins"]) == 2
     assert rep["joins"][0]["max_step_m"] < rep["original_p99_step_m"] + 0.05
@@ -133,6 +136,7 @@ def test_motion_use_in_seconds_matches_the_builders(walk) -> None:
     assert spec.length == 100 and [k.frame for k in spec.joints["pelvis"]] == [0, 99]
     spec, edit = MotionUse.from_dict({"use": "edit", "end": 6.0, "window": [2.0, 3.5], "blend": 3}).build(walk)
     assert edit is not None and edit.window == (40, 70) and edit.blend == 3 and spec is edit.control
+    assert MotionUse.from_dict({"use": "edit", "window": [1, 2]}).blend == edit_motion(walk, window=(5, 9)).blend == 6
     assert MotionUse.from_dict(follow.to_dict()) == follow
 
 

@@ -38,7 +38,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--length-seconds", type=float, default=None, help="follow / inbetween: new motion length (s)")
     parser.add_argument("--window", type=_seconds_list, default=None, help="edit: from,to seconds of the clip to regenerate")
     parser.add_argument("--keep-joints", default=None, help="edit: comma-separated joints kept over the whole clip")
-    parser.add_argument("--blend", type=int, default=4, help="edit: frames over which each join is blended")
+    parser.add_argument("--blend", type=int, default=6, help="edit: frames over which each join is crossfaded")
     parser.add_argument("--no-retarget", action="store_true", help="keep the motion's own proportions")
     parser.add_argument("--control-out", type=Path, default=None, help="write the control JSON here")
     gen = parser.add_argument_group("generate (with --text)")
