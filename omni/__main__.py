@@ -14,6 +14,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("omni.commands.train", "train (or fine-tune) an OmniControl model"),
     "evaluate": ("omni.commands.evaluate", "evaluate a checkpoint: control errors, skating, FID, R-precision"),
     "train-evaluator": ("omni.commands.train_evaluator", "train the text-motion evaluator used for FID / R-precision"),
+    "quality": ("omni.commands.quality", "quality report: prompt probes, realism vs real, control without teleports, FID"),
     "convert-official": ("omni.commands.convert_official", "convert a released OmniControl .pt checkpoint to our format"),
     "validate-control": ("omni.commands.validate_control", "check a control JSON file and print its errors"),
     "import-motion": ("omni.commands.import_motion", "import a BVH / joints / features file as the 22 joints, with a report"),
