@@ -39,6 +39,13 @@ Iterations per diffusion step follow the K_e / K_l / T_s schedule (``t < late_th
 ``iters_late``), where ``t`` is the index of the (possibly respaced) diffusion. ``tol`` (metres)
 stops early once every keyframe of a sample is within it (converged samples stop moving).
 Only features 0..66 ever receive gradient (the decoder reads nothing else).
+
+``extra_loss`` (optional, ours): a callable ``(joints [B, T, 22, 3], squared) -> (loss [B],
+worst [B] metres)`` whose loss is added to the keyframe objective — squared terms inside the
+L-BFGS closure, plain ones in the fixed-step rules — and whose ``worst`` joins the keyframe
+errors in the early exit; its optional ``begin(t, late)`` is told each call's diffusion index
+(``late``: ``t < late_threshold``). :mod:`omni.constraints` supplies it for inequality, region
+and scene constraints; without it (every preset, ``paper`` included) nothing changes.
 """
 from __future__ import annotations
 
@@ -63,7 +70,7 @@ _PARENTS = [PARENTS[j] for j in _CHILDREN]
 
 
 # The spike-free settings of the default / fast presets (benchmarks/control_quality.py).
-SPIKE_FREE = {"smooth_frames": 8.0, "bone_weight": 1.0, "despike_frames": 1.5}
+SPIKE_FREE = {"smooth_frames": 8.0, "bone_weight": 1.0, "despike_frames": 1.5, "polish_iters": 40}
 
 
 @dataclass(frozen=True)
@@ -114,6 +121,13 @@ class GuidanceConfig:
     # undertrained model meets a hint by bending one frame; this removes the kink it leaves,
     # and the smooth correction then meets the keyframe again without one.
     despike_frames: float = 0.0
+    # polish_iters: after the last denoising step, L-BFGS on the clean motion minimising the
+    # keyframe error + Σ over every frame of (bone length − the skeleton's)² + a pull towards the
+    # model's output: every bone rigid (real clips: CV 1e-6), keyframes kept. 0 = off (official).
+    polish_iters: int = 0
+    # weight of Σ (Δ feature)² (normalised units) in the polish objective; measured: 1e-3 leaves
+    # bone CV at 0.6-1 %, 1e-4 at 0.2-0.3 % (lift-box, walk) with keyframes 1 mm.
+    polish_stay: float = 1e-4
 
     def __post_init__(self) -> None:
         if self.rule not in RULES:
@@ -132,7 +146,9 @@ class GuidanceConfig:
             raise ValueError(f"GuidanceConfig.lr_decay must be in (0, 1], got {self.lr_decay!r}")
         if self.variable not in ("mu", "x_t"):
             raise ValueError(f"GuidanceConfig.variable must be 'mu' or 'x_t', got {self.variable!r}")
-        for name in ("smooth_frames", "bone_weight", "despike_frames"):
+        if isinstance(self.polish_iters, bool) or not isinstance(self.polish_iters, int) or self.polish_iters < 0:
+            raise ValueError(f"GuidanceConfig.polish_iters must be a non-negative int, got {self.polish_iters!r}")
+        for name in ("smooth_frames", "bone_weight", "despike_frames", "polish_stay"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"GuidanceConfig.{name} must be a non-negative number, got {v!r}")
@@ -275,10 +291,14 @@ class SpatialGuidance:
     (:meth:`targets_from_hint`). ``stats`` records what each call did.
     """
 
-    def __init__(self, config: GuidanceConfig, feature_norm: Any, hint_norm: Any = None) -> None:
+    def __init__(self, config: GuidanceConfig, feature_norm: Any, hint_norm: Any = None,
+                 extra_loss: Any = None) -> None:
         if not isinstance(config, GuidanceConfig):
             raise ValueError(f"config must be a GuidanceConfig, got {type(config).__name__}")
+        if extra_loss is not None and not callable(extra_loss):
+            raise ValueError("extra_loss: must be callable(joints, squared) -> (loss [B], worst [B]) or None")
         self.config, self.feature_norm, self.hint_norm = config, feature_norm, hint_norm
+        self.extra_loss = extra_loss   # constraint terms (omni.constraints.ConstraintLoss) or None
         self.stats = GuidanceStats()
         # decode() runs once per guidance iteration (thousands per sample): keep the
         # de-normalisation tensors per (device, dtype) instead of re-uploading them each time.
@@ -315,8 +335,9 @@ class SpatialGuidance:
             raise ValueError(f"mask: must be bool, got {mask.dtype}")
         return mask
 
-    def _fixed_step(self, variance: torch.Tensor | float, mask: torch.Tensor) -> torch.Tensor:
-        """Per-sample step size ``[B, 1, 1]`` of the official / paper rules."""
+    def _fixed_step(self, variance: torch.Tensor | float, mask: torch.Tensor, extra: bool = False) -> torch.Tensor:
+        """Per-sample step size ``[B, 1, 1]`` of the official / paper rules (``extra``: constraint
+        terms are present, so a sample without keyframes steps as if it had V = 1)."""
         cfg = self.config
         var = torch.as_tensor(variance, dtype=torch.float64).reshape(-1)
         if cfg.rule == "official":
@@ -327,7 +348,7 @@ class SpatialGuidance:
         per_joint = mask.any(-1).sum(1)               # [B, 22] controlled frames per joint
         v = per_joint.max(-1).values.to(torch.float64)  # V_b = max per-joint count
         denom = v.clamp(min=1) if cfg.divide_by_keyframes else torch.ones_like(v)
-        step = torch.where(v > 0, cfg.scale * var.to(v.device) / denom, torch.zeros_like(v))
+        step = torch.where((v > 0) | extra, cfg.scale * var.to(v.device) / denom, torch.zeros_like(v))
         return step.reshape(-1, 1, 1)
 
     # ------------------------------------------------------------------ main
@@ -342,6 +363,11 @@ class SpatialGuidance:
         cfg = self.config
         k = cfg.iterations(int(t)) if iterations is None else int(iterations)
         active_samples = mask.flatten(1).any(1)                # samples with any keyframe
+        if self.extra_loss is not None:                        # constraints apply to every sample
+            active_samples = torch.ones_like(active_samples)
+            begin = getattr(self.extra_loss, "begin", None)    # optional: which step this is
+            if begin is not None:
+                begin(int(t), int(t) < cfg.late_threshold)
         if k == 0 or not bool(active_samples.any()):
             return mu.detach()
         target = target.to(mu.dtype)
@@ -352,7 +378,8 @@ class SpatialGuidance:
             frame_keep[:, 0] = 0.0
         if cfg.rule == "lbfgs":
             return self._lbfgs(mu, int(t), k, target, mask, frame_keep)
-        step = self._fixed_step(variance, mask).to(mu) if cfg.rule in ("official", "paper") else None
+        step = (self._fixed_step(variance, mask, self.extra_loss is not None).to(mu)
+                if cfg.rule in ("official", "paper") else None)
         x = mu.detach().clone().requires_grad_(True)
         opt = torch.optim.Adam([x], lr=lr) if cfg.rule == "adam" else None
         gamma = cfg.lr_decay ** (1.0 / max(k - 1, 1))
@@ -360,11 +387,18 @@ class SpatialGuidance:
         done = 0
         for it in range(k):
             with torch.enable_grad():
-                dist = keyframe_errors(self.decode(x), target, mask)     # [B, T, 22]
+                joints = self.decode(x)
+                dist = keyframe_errors(joints, target, mask)     # [B, T, 22]
                 per_sample = dist.flatten(1)
                 loss_b = per_sample.sum(1) / n_keys if cfg.rule == "paper" else per_sample.sum(1)
+                extra_worst = None
+                if self.extra_loss is not None:
+                    extra_b, extra_worst = self.extra_loss(joints, False)
+                    loss_b = loss_b + extra_b
                 grad, = torch.autograd.grad(loss_b.sum(), x)
             worst = per_sample.max(1).values.detach()                  # [B]
+            if extra_worst is not None:
+                worst = torch.maximum(worst, extra_worst.to(worst))
             if it == 0:
                 before = float(worst.max())
             after = float(worst.max())
@@ -440,6 +474,10 @@ class SpatialGuidance:
             loss = (dist ** 2).sum()
             if bone_ref is not None:
                 loss = loss + (bone_w * (bone_lengths(joints) - bone_ref) ** 2).sum()
+            if self.extra_loss is not None:   # constraint hinges: their worst joins the early exit
+                extra, extra_worst = self.extra_loss(joints, True)
+                loss = loss + extra.sum()
+                worst[0] = max(worst[0], float(extra_worst.max()))
             loss.backward()
             evals[0] += 1
             return loss
@@ -456,10 +494,44 @@ class SpatialGuidance:
                     break
         with torch.no_grad():
             out = features(x.detach())
-            after = float(keyframe_errors(self.decode(out), target, mask).max())
+            joints_out = self.decode(out)
+            after = float(keyframe_errors(joints_out, target, mask).max())
+            if self.extra_loss is not None:
+                after = max(after, float(self.extra_loss(joints_out, True)[1].max()))
         self.stats.calls.append({"t": t, "iterations": evals[0], "max_error_before": before,
                                  "max_error_after": after})
         return out
+
+    def polish(self, x0: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
+               frame_mask: torch.Tensor | None = None) -> torch.Tensor:
+        """Rigid-skeleton polish of a finished motion ``x0 [B, T, 263]`` (normalised): L-BFGS
+        (``polish_iters``) on features 0..66 minimising Σ keyframe distance² + Σ over the real
+        frames (``frame_mask [B, T]``, default all) of (bone − skeleton bone)² + ``polish_stay``
+        · Σ Δ². Works without keyframes too."""
+        cfg = self.config
+        if cfg.polish_iters == 0:
+            return x0
+        rest = x0[..., GUIDED_FEATURES:].detach()
+        base = x0[..., :GUIDED_FEATURES].detach()
+        x = torch.zeros_like(base, requires_grad=True)
+        bones = torch.as_tensor(TARGET_BONE_LENGTHS[1:], dtype=base.dtype, device=base.device)
+        target, mask = target.to(base), mask.to(base.device)
+        real = (torch.ones(base.shape[:2], dtype=base.dtype, device=base.device) if frame_mask is None
+                else frame_mask.to(base))[..., None]
+        opt = torch.optim.LBFGS([x], lr=1.0, max_iter=cfg.polish_iters, history_size=10,
+                                line_search_fn="strong_wolfe", tolerance_grad=1e-10, tolerance_change=1e-14)
+
+        def closure() -> torch.Tensor:
+            opt.zero_grad()
+            joints = self.decode(torch.cat([base + x, rest], -1))
+            loss = ((keyframe_errors(joints, target, mask) ** 2).sum()
+                    + (real * (bone_lengths(joints) - bones) ** 2).sum() + cfg.polish_stay * (x ** 2).sum())
+            loss.backward()
+            return loss
+
+        with torch.enable_grad():
+            opt.step(closure)
+        return torch.cat([base + x.detach(), rest], -1)
 
     def guide_fn(self, target: torch.Tensor, mask: torch.Tensor):
         """A ``guide_fn(mean, StepInfo) -> mean`` for :func:`omni.diffusion.sample`."""

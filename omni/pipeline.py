@@ -67,7 +67,7 @@ _OVERRIDES: dict[str, str | None] = {
     "guidance_late_threshold": "late_threshold", "guidance_lr": "lr", "guidance_strength": "scale",
     "guidance_tol": "tol", "guidance_variable": "variable", "zero_frame0": "zero_frame0",
     "guidance_smooth_frames": "smooth_frames", "guidance_bone_weight": "bone_weight",
-    "guidance_despike_frames": "despike_frames",
+    "guidance_despike_frames": "despike_frames", "guidance_polish_iters": "polish_iters",
     "realism": None, "foot_cleanup": None, "init": None, "init_strength": None,
 }
 INITS = ("noise", "retrieval", "auto")  # auto: retrieval when the model has a bank, else noise
@@ -103,6 +103,8 @@ class GenerationResult:
     keyframe_errors: list[list[dict[str, Any]]]
     metrics: list[dict[str, float | int | None]]
     settings: dict[str, Any] = field(default_factory=dict)
+    # Per sample, per constraint (omni.constraints.ConstraintSet.report); [] without constraints.
+    constraint_report: list[list[dict[str, Any]]] = field(default_factory=list)
 
     def to_json(self, indent: int | None = 2) -> str:
         """Everything except the arrays (joints / features / targets go to .npy files)."""
@@ -110,6 +112,7 @@ class GenerationResult:
                            "num_samples": int(self.joints.shape[0]),
                            "control": self.control.to_dict() if self.control else None,
                            "keyframe_errors": self.keyframe_errors, "metrics": self.metrics,
+                           "constraint_report": self.constraint_report,
                            "settings": self.settings}, indent=indent, default=_json_default)
 
 
@@ -348,9 +351,13 @@ class OmniControlPipeline:
     def generate(self, text: str, control: Any = None, length: int | None = None, seed: int = 0,
                  num_samples: int = 1, preset: str = "default", steps: int | None = None,
                  progress: Callable[[int, int, np.ndarray], bool | None] | None = None,
-                 should_stop: Callable[[], bool] | None = None,
+                 should_stop: Callable[[], bool] | None = None, constraints: Any = None,
                  **overrides: Any) -> GenerationResult:
         """Generate ``num_samples`` motions of ``text`` under ``control``.
+
+        constraints: inequality / region / scene constraints (:mod:`omni.constraints`: a
+        ``ConstraintSet``, or a JSON list) on top of any ``"constraints"`` of the control; their
+        hinge terms join spatial guidance and ``result.constraint_report`` lists violations.
 
         control: ControlSpec | dict | JSON string | path; length: frames (see module docstring
         for precedence); steps: overrides the preset's denoising steps; progress(step, total,
@@ -367,6 +374,7 @@ class OmniControlPipeline:
             raise ValueError("should_stop: must be callable() -> bool or None")
         spec, n, settings, gcfg = self.check_inputs(text, control, length, seed, num_samples, preset,
                                                     steps, progress, overrides)
+        cset = self._constraints(spec, constraints, n, gcfg)
         t_start = time.perf_counter()
         dev, nb = self.device, int(num_samples)
         frames = sk.MAX_FRAMES if self.pad_to_max else n
@@ -392,10 +400,11 @@ class OmniControlPipeline:
         cfg_scale = float(settings["cfg_scale"]) if has_text else 1.0
         denoiser = ClassifierFreeDenoiser(self.model, text_emb, model_hint, model_mask, scale=cfg_scale,
                                           frame_mask=frame_mask)
-        guide = SpatialGuidance(gcfg, self.feature_norm, self.hint_norm) if gcfg is not None else None
+        extra = cset.loss(frames, n, gcfg.bone_weight) if cset is not None else None
+        guide = SpatialGuidance(gcfg, self.feature_norm, self.hint_norm, extra_loss=extra) if gcfg is not None else None
         if guide is not None and should_stop is not None:
             guide.decode = _stoppable(guide.decode, should_stop)   # guidance decodes once per iteration
-        use_guide = guide is not None and bool(mask_np.any())
+        use_guide = guide is not None and (bool(mask_np.any()) or extra is not None)
         diffusion = self.diffusion(settings["steps"])
 
         def callback(info: StepInfo) -> bool | None:
@@ -421,6 +430,8 @@ class OmniControlPipeline:
                         generator=generator, device=dev)
         except SamplingCancelled as err:
             raise GenerationCancelled(str(err)) from err
+        if guide is not None and gcfg.polish_iters:
+            x0 = torch.cat([guide.polish(x0[:, :n], target[:, :n], mask[:, :n]), x0[:, n:]], 1)
         with torch.no_grad():
             features = self.feature_norm.denormalize(x0[:, :n])
             joints = features_to_joints(features)
@@ -431,12 +442,20 @@ class OmniControlPipeline:
             joints_np = np.stack([clean_feet(j, f, mask_np)[0] for j, f in zip(joints_np, features_np)])
         elapsed = time.perf_counter() - t_start
         kf_errors, metrics = self._control_report(joints_np, target_np, mask_np, spec)
+        constraint_report: list[list[dict[str, Any]]] = []
+        if cset is not None:
+            from omni.constraints import summary_metrics
+
+            constraint_report = cset.report(joints_np)
+            for m, rows in zip(metrics, constraint_report):
+                m.update(summary_metrics(rows))
         settings.update({
             "preset": preset, "cfg_scale_used": cfg_scale, "seed": int(seed), "num_samples": nb,
             "length": n, "model_frames": frames, "device": str(dev),
             "text_encoder": getattr(self.text_encoder, "name", type(self.text_encoder).__name__),
             "guidance": None if gcfg is None else gcfg.to_dict(), "guidance_applied": use_guide,
             **({"retrieved": init_report} if init_report is not None else {}),
+            **({"constraints": cset.to_json()} if cset is not None else {}),
             "guidance_iterations": guide.stats.total_iterations if use_guide else 0,
             "model": self.config.to_dict() if hasattr(self.config, "to_dict") else str(self.config),
             "timing": {"total_s": round(elapsed, 4), "per_sample_s": round(elapsed / nb, 4)},
@@ -444,7 +463,22 @@ class OmniControlPipeline:
         })
         return GenerationResult(joints=joints_np, features=features_np,
                                 text=text, length=n, fps=sk.FPS, control=spec, target=target_np,
-                                target_mask=mask_np, keyframe_errors=kf_errors, metrics=metrics, settings=settings)
+                                target_mask=mask_np, keyframe_errors=kf_errors, metrics=metrics, settings=settings,
+                                constraint_report=constraint_report)
+
+    @staticmethod
+    def _constraints(spec: ControlSpec | None, constraints: Any, length: int,
+                     gcfg: GuidanceConfig | None) -> Any:
+        """The run's ``omni.constraints.ConstraintSet`` (the control's + ``constraints``) or None."""
+        from omni.constraints import ConstraintSet
+
+        cset = ConstraintSet.gather(constraints, spec.constraints if spec is not None else None)
+        if cset is None:
+            return None
+        if gcfg is None:
+            raise ValueError("constraints: need spatial guidance (guidance=None disables it)")
+        cset.check_length(length)
+        return cset
 
     def generate_batch(self, texts: list[str], hint: torch.Tensor, mask: torch.Tensor,
                        lengths: Any = None, seed: int = 0, preset: str = "default", steps: int | None = None,
@@ -490,10 +524,19 @@ class OmniControlPipeline:
         guide = SpatialGuidance(gcfg, self.feature_norm, self.hint_norm) if gcfg is not None else None
         guide_fn = guide.guide_fn(guide.targets_from_hint(hint, mask), mask) if guide and bool(mask.any()) else None
         generator = torch.Generator(device="cpu").manual_seed(int(seed))
-        x0 = sample(denoiser, (b, frames, self.config.num_features),
-                    self.diffusion(settings["steps"]), sampler=settings["sampler"], eta=float(settings["eta"]),
+        diffusion = self.diffusion(settings["steps"])
+        init_x0, start = None, None
+        if settings["init"] == "retrieval":  # each sample from the clip that best matches its text
+            init_x0 = torch.cat([self.retrieval_init(text, int(n), 1, int(seed) + i, frames)[0]
+                                 for i, (text, n) in enumerate(zip(texts, lens.tolist()))])
+            start = max(0, min(diffusion.num_timesteps - 1,
+                               int(round(settings["init_strength"] * diffusion.num_timesteps)) - 1))
+        x0 = sample(denoiser, (b, frames, self.config.num_features), diffusion, init=init_x0, start=start,
+                    sampler=settings["sampler"], eta=float(settings["eta"]),
                     guide_fn=guide_fn, guide_on="x_t" if gcfg is not None and gcfg.variable == "x_t" else "mean",
                     generator=generator, device=dev)
+        if guide is not None and gcfg.polish_iters:
+            x0 = guide.polish(x0, guide.targets_from_hint(hint, mask), mask, frame_mask)
         if frame_mask is not None:
             x0 = x0 * frame_mask[..., None]  # frames past a length were never seen: report zeros
         return x0
