@@ -43,6 +43,7 @@ AXES: tuple[str, str, str] = ("x", "y", "z")
 XZ_LIMIT: float = 20.0          # metres: far beyond any HumanML3D motion, catches unit mistakes
 Y_RANGE: tuple[float, float] = (-1.0, 3.0)
 _TOP_KEYS = ("length", "joints", "text", "meta")
+_MAX_PATH_CHARS = 4096            # PATH_MAX on Linux: longer text is never a file name
 
 
 @dataclass(frozen=True)
@@ -173,10 +174,17 @@ def _load(obj: Any) -> tuple[Any, list[str]]:
     if isinstance(obj, (bytes, bytearray)):
         obj = obj.decode("utf-8", errors="replace")
     if isinstance(obj, Path) or (isinstance(obj, str) and obj.strip()[:1] not in ("{", "[", "")):
-        path = Path(obj)
-        if not path.is_file():
-            return None, [f"control: {str(obj)[:80]!r} is neither JSON nor an existing file"]
-        obj = path.read_text(encoding="utf-8")
+        # Text that is not JSON may be a path; text no file system accepts as one (too long,
+        # NUL bytes, unreadable) is "neither" too, never an OSError.
+        try:
+            if isinstance(obj, str) and (len(obj) > _MAX_PATH_CHARS or "\0" in obj or "\n" in obj):
+                raise ValueError("not a path")
+            path = Path(obj)
+            if not path.is_file():
+                raise ValueError("not a file")
+            obj = path.read_text(encoding="utf-8")
+        except (OSError, ValueError):   # UnicodeDecodeError is a ValueError
+            return None, [f"control: {str(obj)[:80]!r} is neither JSON nor an existing file (readable, UTF-8)"]
     if not isinstance(obj, str):
         return None, [f"control: expected a JSON object, string or path, got {type(obj).__name__}"]
     if not obj.strip():
