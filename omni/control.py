@@ -11,8 +11,9 @@ facing +z; 20 fps)::
                         {"frame": 30, "x": 0.1, "z": 0.5}]         # any subset of x, y, z
       },
       "text": "a person walks",            # optional passthrough
-      "meta": {...}                        # optional passthrough (any JSON object)
-    }
+      "meta": {...},                       # optional passthrough (any JSON object)
+      "constraints": [...]                 # optional: above / below / inside / outside regions
+    }                                      # over time ranges (see omni.constraints)
 
 A missing axis (or ``null`` in the list form) is *free*: only the given axes are constrained, so
 ``{"frame": 50, "y": 1.0}`` bounds the height only. Limits: ``|x|, |z| ≤ 20 m``, ``y ∈ [−1, 3] m``,
@@ -36,13 +37,13 @@ import numpy as np
 from omni.motion.skeleton import (CONTROLLABLE_JOINTS, FPS, JOINT_NAMES, MAX_FRAMES, MIN_FRAMES,
                                   NUM_JOINTS, joint_index)
 
-__all__ = ["Keyframe", "ControlSpec", "validate_control", "circle", "line", "spiral", "hold",
+__all__ = ["Keyframe", "ControlSpec", "validate_control", "parse_joints", "circle", "line", "spiral", "hold",
            "inbetween", "combine", "AXES", "XZ_LIMIT", "Y_RANGE"]
 
 AXES: tuple[str, str, str] = ("x", "y", "z")
 XZ_LIMIT: float = 20.0          # metres: far beyond any HumanML3D motion, catches unit mistakes
 Y_RANGE: tuple[float, float] = (-1.0, 3.0)
-_TOP_KEYS = ("length", "joints", "text", "meta")
+_TOP_KEYS = ("length", "joints", "text", "meta", "constraints")
 _MAX_PATH_CHARS = 4096            # PATH_MAX on Linux: longer text is never a file name
 
 
@@ -71,6 +72,7 @@ class ControlSpec:
     length: int | None = None
     text: str | None = None
     meta: Mapping[str, Any] | None = None
+    constraints: tuple = ()   # omni.constraints.Constraint, validated with the keyframes
 
     # ------------------------------------------------------------------ parsing
     @classmethod
@@ -95,6 +97,8 @@ class ControlSpec:
             out["text"] = self.text
         if self.meta is not None:
             out["meta"] = dict(self.meta)
+        if self.constraints:
+            out["constraints"] = [c.to_json() for c in self.constraints]
         return out
 
     def to_json(self, indent: int | None = 2) -> str:
@@ -127,6 +131,10 @@ class ControlSpec:
         last = max((k.frame for kfs in self.joints.values() for k in kfs), default=-1)
         if last >= n:
             raise ValueError(f"length: {n} frames is too short for the control's keyframe at frame {last}")
+        for i, c in enumerate(self.constraints):
+            end = c.first if c.last is None else c.last
+            if end >= n:
+                raise ValueError(f"length: {n} frames is too short for constraints[{i}] (up to frame {end})")
         return n
 
     def to_targets(self, length: int | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -228,40 +236,58 @@ def _parse(obj: Any) -> tuple[ControlSpec | None, list[str]]:
     meta = data.get("meta")
     if meta is not None and not isinstance(meta, Mapping):
         errors.append(f"meta: must be an object, got {type(meta).__name__}")
-    joints_raw = data.get("joints", {})
+    joints = parse_joints(data.get("joints", {}), n, errors)
+    constraints: tuple = ()
+    if data.get("constraints") is not None:
+        from omni.constraints import constraint_conflicts, parse_constraints
+
+        constraints = parse_constraints(data["constraints"], n, errors)
+        if not errors:
+            rows = [{**row, "where": f"joints.{row['joint']} frame {row['frame']}"}
+                    for row in ControlSpec(joints=joints).keyframes()]
+            errors += constraint_conflicts(rows, constraints, n)
+    if errors:
+        return None, errors
+    return ControlSpec(joints=joints, length=length, text=text, meta=dict(meta) if meta is not None else None,
+                       constraints=constraints), []
+
+
+def parse_joints(joints_raw: Any, n: int, errors: list[str], where: str = "joints"
+                 ) -> dict[str, tuple[Keyframe, ...]]:
+    """The ``"joints"`` object of a control for a motion of ``n`` frames: canonical joint name →
+    keyframes sorted by frame. Appends every problem to ``errors`` (each naming its field);
+    ``n`` may exceed 196 for a long timeline (:mod:`omni.long_motion`)."""
     joints: dict[str, tuple[Keyframe, ...]] = {}
     if not isinstance(joints_raw, Mapping):
-        errors.append(f"joints: must be an object mapping joint names to keyframe lists, got {type(joints_raw).__name__}")
+        errors.append(f"{where}: must be an object mapping joint names to keyframe lists, got {type(joints_raw).__name__}")
         joints_raw = {}
     for key, kfs in joints_raw.items():
-        where = f"joints.{key}"
+        at = f"{where}.{key}"
         try:
             name = JOINT_NAMES[joint_index(key)]
         except ValueError as err:
-            errors.append(f"{where}: {err}")
+            errors.append(f"{at}: {err}")
             continue
         if name in joints:
-            errors.append(f"{where}: joint {name!r} is given twice")
+            errors.append(f"{at}: joint {name!r} is given twice")
             continue
         if not isinstance(kfs, Sequence) or isinstance(kfs, str):
-            errors.append(f"{where}: must be a list of keyframes, got {type(kfs).__name__}")
+            errors.append(f"{at}: must be a list of keyframes, got {type(kfs).__name__}")
             continue
         if len(kfs) == 0:
-            errors.append(f"{where}: has no keyframes")
+            errors.append(f"{at}: has no keyframes")
             continue
         parsed: dict[int, Keyframe] = {}
         for i, kf in enumerate(kfs):
-            k = _parse_keyframe(kf, f"{where}[{i}]", n, errors)
+            k = _parse_keyframe(kf, f"{at}[{i}]", n, errors)
             if k is None:
                 continue
             if k.frame in parsed:
-                errors.append(f"{where}[{i}].frame: duplicate frame {k.frame}")
+                errors.append(f"{at}[{i}].frame: duplicate frame {k.frame}")
                 continue
             parsed[k.frame] = k
         joints[name] = tuple(parsed[f] for f in sorted(parsed))
-    if errors:
-        return None, errors
-    return ControlSpec(joints=joints, length=length, text=text, meta=dict(meta) if meta is not None else None), []
+    return joints
 
 
 def _parse_keyframe(kf: Any, where: str, n: int, errors: list[str]) -> Keyframe | None:
@@ -432,7 +458,8 @@ def combine(*specs: ControlSpec) -> ControlSpec:
     joints = {name: tuple(Keyframe(frame=f, **vals) for f, vals in sorted(by_frame.items()))
               for name, by_frame in merged.items()}
     return ControlSpec(joints=joints, length=lengths.pop() if lengths else None,
-                       text=texts[0] if texts else None)
+                       text=texts[0] if texts else None,
+                       constraints=tuple(c for s in specs for c in s.constraints))
 
 
 # Builders that take a motion (an imported take or joints): follow it, in-between its poses, edit

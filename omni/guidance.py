@@ -526,6 +526,8 @@ class SpatialGuidance:
             joints = self.decode(torch.cat([base + x, rest], -1))
             loss = ((keyframe_errors(joints, target, mask) ** 2).sum()
                     + (real * (bone_lengths(joints) - bones) ** 2).sum() + cfg.polish_stay * (x ** 2).sum())
+            if self.extra_loss is not None:   # the constraints hold after the polish too
+                loss = loss + self.extra_loss(joints, True)[0].sum()
             loss.backward()
             return loss
 

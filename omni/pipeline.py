@@ -400,7 +400,7 @@ class OmniControlPipeline:
         cfg_scale = float(settings["cfg_scale"]) if has_text else 1.0
         denoiser = ClassifierFreeDenoiser(self.model, text_emb, model_hint, model_mask, scale=cfg_scale,
                                           frame_mask=frame_mask)
-        extra = cset.loss(frames, n, gcfg.bone_weight) if cset is not None else None
+        extra = cset.loss(frames, n) if cset is not None else None
         guide = SpatialGuidance(gcfg, self.feature_norm, self.hint_norm, extra_loss=extra) if gcfg is not None else None
         if guide is not None and should_stop is not None:
             guide.decode = _stoppable(guide.decode, should_stop)   # guidance decodes once per iteration
