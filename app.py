@@ -3,13 +3,17 @@
 Environment: ``OMNI_CHECKPOINT`` (a checkpoint folder; default ``omni/weights/default``),
 ``PORT`` / ``GRADIO_SERVER_PORT`` (default 7860), ``GRADIO_SERVER_NAME`` (default 127.0.0.1;
 Spaces set 0.0.0.0), ``OMNI_CONCURRENCY`` (simultaneous generations, default 1),
-``OMNI_QUEUE_SIZE`` (waiting runs, default 32), ``OMNI_OUTPUTS`` (where runs are written).
-Nothing waits on the network: analytics and hub look-ups are off, no share link.
+``OMNI_QUEUE_SIZE`` (waiting runs, default 32), ``OMNI_OUTPUTS`` (where runs are written;
+bounded by ``OMNI_OUTPUTS_MAX_AGE_H`` / ``OMNI_OUTPUTS_MAX_MB``, see ``ui/outputs.py``).
+Nothing waits on the network: analytics and hub look-ups are off, no share link. User errors
+are logged as one line each on the ``omni.studio`` logger; the page never shows server paths.
 """
 from __future__ import annotations
 
+import logging
 import os
 import sys
+from pathlib import Path
 
 # Before gradio / transformers are imported: no telemetry, no hub requests.
 os.environ.setdefault("GRADIO_ANALYTICS_ENABLED", "False")
@@ -33,11 +37,20 @@ def load_pipeline(path: str | None = None) -> OmniControlPipeline:
 
 
 def model_note(pipeline: Any) -> str:
+    """The header's model line: the model's name and size, never where it lives on the server."""
     meta = getattr(pipeline, "meta", {}) or {}
     if meta.get("random_init"):
         return "Model: randomly initialised (test mode): motions are noise-shaped, controls still apply."
-    where = meta.get("checkpoint", "default checkpoint")
-    return (f"Model: {where}. Trained on the Bandai Namco Research Motion Dataset (CC BY-NC 4.0, "
+    name = Path(str(meta.get("checkpoint", "default"))).name or "default"
+    facts = []
+    try:
+        facts.append(f"{sum(p.numel() for p in pipeline.model.parameters()) / 1e6:.2f} M parameters")
+    except AttributeError:
+        pass
+    if meta.get("trained_steps"):
+        facts.append(f"{int(meta['trained_steps']):,} training steps")
+    detail = f" ({', '.join(facts)})" if facts else ""
+    return (f"Model: {name}{detail}. Trained on the Bandai Namco Research Motion Dataset (CC BY-NC 4.0, "
             "non-commercial use) and CMU mocap.")
 
 
@@ -54,9 +67,10 @@ def launch(demo: gr.Blocks, port: int | None = None, **kwargs: Any) -> Any:
 
 
 def main() -> int:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
         pipeline = load_pipeline()
-    except ValueError as e:
+    except (ValueError, OSError) as e:
         print(f"OmniControl Studio cannot start: {e}\n"
               "Set OMNI_CHECKPOINT to a checkpoint folder (config.json + model.safetensors + stats).",
               file=sys.stderr)

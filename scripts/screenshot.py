@@ -1,9 +1,11 @@
-"""Take the README screenshot: the studio on the shipped default model after one run.
+"""Take the README screenshots: the studio on the shipped default model after one run.
 
-    .venv/bin/python scripts/screenshot.py [--out docs/screenshot.png] [--preset happy_walk]
+    .venv/bin/python scripts/screenshot.py [--out docs/screenshot.png] [--phone docs/screenshot_phone.png]
+                                           [--preset walk_to_chair_sit]
 
 Starts the studio in-process on a free port, loads a gallery preset, generates with the
-``default`` quality preset and saves a full-page PNG (Debian chromium, no browser download).
+``default`` quality preset and saves a full-page PNG at 1360 px wide, then the same at 390 px
+(a phone) (Debian chromium, no browser download).
 """
 from __future__ import annotations
 
@@ -25,6 +27,7 @@ ARGS = ["--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-u
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "screenshot.png")
+    ap.add_argument("--phone", type=Path, default=ROOT / "docs" / "screenshot_phone.png")
     ap.add_argument("--preset", default="walk_to_chair_sit", help="examples/<name>.json")
     args = ap.parse_args()
     from playwright.sync_api import expect, sync_playwright
@@ -38,22 +41,26 @@ def main() -> int:
     app.launch(demo, port=port, prevent_thread_lock=True)
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path="/usr/bin/chromium", args=ARGS)
-        pg = browser.new_page(viewport={"width": 1360, "height": 900})
-        pg.goto(f"http://127.0.0.1:{port}/")
-        pg.wait_for_selector("#omni-sketcher canvas.sk-top", timeout=60_000)
-        pg.locator(f"#preset-{args.preset}").click()
-        expect(pg.locator("#omni-control-status")).to_contain_text("keyframe", timeout=15_000)
-        pg.locator("#omni-preset label").filter(has_text="default").first.click()
-        pg.locator("#omni-generate").click()
-        expect(pg.locator("#omni-progress")).to_contain_text("done", timeout=300_000)
-        pg.locator("#omni-model-1").scroll_into_view_if_needed()
-        pg.wait_for_selector("#omni-model-1 canvas", timeout=60_000)
-        pg.wait_for_timeout(5000)  # let the viewer draw the animation
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        pg.screenshot(path=str(args.out), full_page=True)
+        for viewport, out in (({"width": 1360, "height": 900}, args.out), ({"width": 390, "height": 844}, args.phone)):
+            ctx = browser.new_context(viewport=viewport, is_mobile=viewport["width"] < 600,
+                                      has_touch=viewport["width"] < 600)
+            pg = ctx.new_page()
+            pg.goto(f"http://127.0.0.1:{port}/")
+            pg.wait_for_selector("#omni-sketcher canvas.sk-top", timeout=60_000)
+            pg.locator(f"#preset-{args.preset}").click()
+            expect(pg.locator("#omni-control-status")).to_contain_text("keyframe", timeout=15_000)
+            pg.locator("#omni-preset label").filter(has_text="default").first.click()
+            pg.locator("#omni-generate").click()
+            expect(pg.locator("#omni-progress")).to_contain_text("done", timeout=300_000)
+            pg.locator("#omni-model").scroll_into_view_if_needed()
+            pg.wait_for_selector("#omni-model canvas", timeout=60_000)
+            pg.wait_for_timeout(5000)  # let the viewer draw the animation
+            out.parent.mkdir(parents=True, exist_ok=True)
+            pg.screenshot(path=str(out), full_page=True)
+            print(f"wrote {out}")
+            ctx.close()
         browser.close()
     demo.close()
-    print(f"wrote {args.out}")
     return 0
 
 

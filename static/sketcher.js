@@ -7,13 +7,14 @@
   const top = $('.sk-top'), curve = $('.sk-curve'), svg = $('.sk-body');
   const ctxTop = top.getContext('2d'), ctxCurve = curve.getContext('2d');
   const COLORS = ['#f97316', '#38bdf8', '#a3e635', '#f472b6', '#facc15', '#c084fc', '#2dd4bf', '#fb7185'];
-  const Y_MIN = -0.1, Y_MAX = 2.4, HIT_PX = 9;
+  const Y_MIN = -0.1, Y_MAX = 2.4, HIT_PX = 9, LABEL_GAP_PX = 36;
   let state = {version: 1, length: 196, fps: 20, active: 'pelvis', joints: {}};
   let mode = 'draw', stroke = null, drag = null, selected = -1;
   let view = {scale: 55, ox: top.width / 2, oy: top.height - 95};
 
   // ------------------------------------------------------------------ state <-> value
   function load() {
+    const previousLength = state.length;
     try {
       const v = JSON.parse(props.value || '{}');
       if (v && typeof v === 'object' && v.joints && typeof v.joints === 'object') {
@@ -21,8 +22,12 @@
                  active: sk.names.includes(v.active) ? v.active : state.active, joints: v.joints};
       }
     } catch (e) { console.warn('sketcher: ignoring bad value', e); }
-    $('.sk-end').max = $('.sk-start').max = state.length - 1;
-    if (+$('.sk-end').value > state.length - 1 || !+$('.sk-end').value) $('.sk-end').value = state.length - 1;
+    // A new motion length resets the drawing range to the whole motion (a 9.8 s preset must not
+    // keep a 6 s range); the same length keeps a range the user narrowed.
+    const last = state.length - 1, start = $('.sk-start'), end = $('.sk-end');
+    start.max = end.max = last;
+    if (state.length !== previousLength || !+end.value || +end.value > last) end.value = last;
+    if (+start.value > +end.value) start.value = 0;
     selected = -1;
     renderAll();
   }
@@ -92,8 +97,10 @@
     c.strokeStyle = '#e2e8f0'; c.lineWidth = 2; c.beginPath(); c.moveTo(ox, oy); c.lineTo(ox, oy - 40); c.stroke();
     c.beginPath(); c.moveTo(ox - 6, oy - 32); c.lineTo(ox, oy - 42); c.lineTo(ox + 6, oy - 32); c.stroke();
     c.font = '11px sans-serif'; c.fillText('start · facing', ox + 9, oy + 4);
+    let labels = 0;
     for (const [name, list] of Object.entries(state.joints)) {
       const active = name === state.active, col = jointColor(name);
+      let lastLabel = null;
       const xz = list.filter((p) => p.x != null || p.z != null);
       c.globalAlpha = active ? 1 : 0.45;
       c.strokeStyle = col; c.lineWidth = active ? 2 : 1.5;
@@ -103,10 +110,16 @@
         c.fillStyle = (active && i === selected) ? '#ffffff' : col;
         c.beginPath(); c.arc(sx, sy, active ? 5 : 3.5, 0, 2 * Math.PI); c.fill();
         if (active && (p.x == null || p.z == null)) { c.strokeStyle = '#fff'; c.lineWidth = 1; c.stroke(); }
-        if (active) { c.fillStyle = '#cbd5e1'; c.font = '10px sans-serif'; c.fillText(`${p.frame}`, sx + 6, sy - 6); }
+        // Frame labels only where they do not overlap (first, last, selected, then every ~LABEL_GAP_PX).
+        const spaced = !lastLabel || Math.hypot(sx - lastLabel[0], sy - lastLabel[1]) >= LABEL_GAP_PX;
+        if (active && (i === 0 || i === list.length - 1 || i === selected || spaced)) {
+          c.fillStyle = '#cbd5e1'; c.font = '10px sans-serif'; c.fillText(`${p.frame}`, sx + 6, sy - 6);
+          lastLabel = [sx, sy]; labels++;
+        }
       });
       c.globalAlpha = 1;
     }
+    top.dataset.labels = String(labels);   // how many frame labels are drawn (read by the browser tests)
     if (stroke) {
       c.strokeStyle = '#fde68a'; c.lineWidth = 2; c.setLineDash([5, 4]);
       c.beginPath(); stroke.forEach(([x, z], i) => { const [sx, sy] = toScreen(x, z); i ? c.lineTo(sx, sy) : c.moveTo(sx, sy); }); c.stroke();

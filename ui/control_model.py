@@ -4,7 +4,7 @@ Three editors show one control: the keyframe table (a ``gr.Dataframe``), the con
 (import/export, the ``omni.control`` format) and the sketcher (``static/sketcher.js``). The
 table is the source of truth; the others are converted to and from it here.
 
-Keyframe table: columns ``TABLE_COLUMNS`` = joint, frame, seconds, x, y, z. A blank x/y/z cell
+Keyframe table: columns ``TABLE_COLUMNS`` = joint, frame, s (seconds), x, y, z. A blank x/y/z cell
 is a free axis. ``time_unit`` says which of frame / seconds is read (the other is recomputed).
 
 Sketcher value (a JSON string, written by JS, never trusted)::
@@ -23,7 +23,7 @@ from typing import Any
 from omni.control import AXES, ControlSpec, validate_control
 from omni.motion.skeleton import FPS, JOINT_NAMES, MAX_FRAMES, MIN_FRAMES, joint_index
 
-TABLE_COLUMNS: list[str] = ["joint", "frame", "seconds", "x", "y", "z"]
+TABLE_COLUMNS: list[str] = ["joint", "frame", "s", "x", "y", "z"]
 MAX_CONTROL_BYTES: int = 512 * 1024   # a dense 196-frame, 22-joint control is ~150 kB
 MAX_KEYFRAMES: int = MAX_FRAMES * len(JOINT_NAMES)
 SKETCH_VERSION: int = 1
@@ -139,53 +139,72 @@ def control_to_table(control: dict[str, Any] | ControlSpec | None) -> list[list[
     return rows
 
 
-def parse_control_text(text: Any, length: int | None = None) -> dict[str, Any] | None:
-    """The JSON box / an upload / the API's control string → validated control dict, or None if empty.
+def check_control_text(text: Any, length: int | None = None) -> tuple[dict[str, Any] | None, list[str]]:
+    """The one check of a control string, shared by ``/generate`` and ``/validate_control``.
 
-    ``length`` (frames) is the studio's motion length; a control without its own length gets it,
-    one with a different length is an error that says which to change.
+    Returns ``(control dict or None for "text only", errors)``. ``length`` (frames) is the motion
+    length: a control without its own length gets it, one with a different length is an error
+    that says which to change.
     """
     if text is None:
-        return None
+        return None, []
     if isinstance(text, bytes):
         text = text.decode("utf-8", errors="replace")
     if not isinstance(text, str):
-        raise ValueError(f"control: expected a JSON string, got {type(text).__name__}")
+        return None, [f"control: expected a JSON string, got {type(text).__name__}"]
     if len(text.encode("utf-8")) > MAX_CONTROL_BYTES:
-        raise ValueError(f"control: {len(text) // 1024} kB is larger than the {MAX_CONTROL_BYTES // 1024} kB limit")
+        return None, [f"control: {len(text.encode('utf-8')) // 1024} kB is larger than the "
+                      f"{MAX_CONTROL_BYTES // 1024} kB limit"]
     if not text.strip():
-        return None
+        return None, []
     try:
         obj = json.loads(text)
     except json.JSONDecodeError as e:
-        raise ValueError(f"control: malformed JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
-    if isinstance(obj, dict) and not obj.get("joints") and set(obj) <= {"length", "joints", "text", "meta"}:
-        return None  # {"joints": {}} means "text only"
+        return None, [f"control: malformed JSON at line {e.lineno}, column {e.colno}: {e.msg}"]
+    except RecursionError:
+        return None, ["control: JSON is nested too deeply"]
+    if isinstance(obj, dict) and not obj.get("joints") and set(obj) <= {"length", "joints", "text", "meta"} \
+            and obj.get("joints") in (None, {}):
+        return None, []  # {"joints": {}} means "text only"
     if isinstance(obj, dict) and length is not None and "length" not in obj:
         obj = {**obj, "length": int(length)}
     errors = validate_control(obj)
     if errors:
-        raise ValueError("; ".join(errors))
+        return None, errors
     if length is not None and int(obj["length"]) != int(length):
-        raise ValueError(f"control.length: {obj['length']} frames differs from the motion length {length} "
-                         f"frames ({length / FPS:g} s); set the length to {obj['length'] / FPS:g} s or edit the JSON")
-    return ControlSpec.from_json(obj).to_dict()
+        return None, [f"control.length: {obj['length']} frames differs from the motion length {length} "
+                      f"frames ({length / FPS:g} s); set the length to {obj['length'] / FPS:g} s or edit the JSON"]
+    return ControlSpec.from_json(obj).to_dict(), []
 
 
-def validation_report(text: Any) -> dict[str, Any]:
-    """``{"ok": bool, "errors": [...]}`` for the /validate_control endpoint; never raises."""
-    if text is None or (isinstance(text, str) and not text.strip()):
-        return {"ok": False, "errors": ["control: is empty (give a JSON object with \"joints\")"]}
-    if not isinstance(text, str):
-        return {"ok": False, "errors": [f"control: expected a JSON string, got {type(text).__name__}"]}
-    if len(text.encode("utf-8")) > MAX_CONTROL_BYTES:
-        return {"ok": False, "errors": [f"control: larger than the {MAX_CONTROL_BYTES // 1024} kB limit"]}
-    try:
-        obj = json.loads(text)
-    except json.JSONDecodeError as e:
-        return {"ok": False, "errors": [f"control: malformed JSON at line {e.lineno}, column {e.colno}: {e.msg}"]}
-    errors = validate_control(obj)
-    return {"ok": not errors, "errors": errors}
+def parse_control_text(text: Any, length: int | None = None) -> dict[str, Any] | None:
+    """The JSON box / an upload / the API's control string → validated control dict, or None if empty.
+
+    ValueError with every problem otherwise (see ``check_control_text``).
+    """
+    control, errors = check_control_text(text, length)
+    if errors:
+        raise ValueError("; ".join(errors))
+    return control
+
+
+def validation_report(text: Any, length_seconds: Any = None) -> dict[str, Any]:
+    """``{"ok", "errors", "keyframes", "length_frames"}`` for ``/validate_control``; never raises.
+
+    With ``length_seconds`` it checks exactly what ``/generate`` will check for that length
+    (keyframes inside the motion, a matching ``length``); without it, the control on its own.
+    An empty control is valid (``/generate`` runs text only).
+    """
+    length = None
+    if length_seconds not in (None, ""):
+        try:
+            length = seconds_to_frames(length_seconds)
+        except ValueError as e:
+            return {"ok": False, "errors": [str(e)], "keyframes": 0, "length_frames": None}
+    control, errors = check_control_text(text, length)
+    keyframes = 0 if control is None else sum(len(v) for v in control["joints"].values())
+    frames = length if length is not None else (control or {}).get("length")
+    return {"ok": not errors, "errors": errors, "keyframes": keyframes, "length_frames": frames}
 
 
 def control_to_sketch(control: dict[str, Any] | None, length: int, active: str = "pelvis") -> str:

@@ -11,8 +11,12 @@ from omni.control import ControlSpec
 from omni.motion.skeleton import FPS, JOINT_INDEX, JOINT_NAMES
 
 PALETTE = ["#f97316", "#38bdf8", "#84cc16", "#ec4899", "#eab308", "#a855f7", "#14b8a6", "#f43f5e"]
-_LAYOUT = dict(margin=dict(l=10, r=10, t=36, b=10), paper_bgcolor="rgba(0,0,0,0)", font=dict(size=11),
+_LAYOUT = dict(margin=dict(l=10, r=10, t=56, b=10), paper_bgcolor="rgba(0,0,0,0)", font=dict(size=11),
                legend=dict(orientation="h", y=-0.05))
+# Legends above the plot area (below the title): never on top of an axis title.
+_LEGEND_TOP = dict(orientation="h", x=0, xanchor="left", y=1.0, yanchor="bottom", font=dict(size=10))
+PREVIEW_MARGIN_M = 1.0   # live preview: margin around the targets and the start
+PREVIEW_REACH_M = 3.0    # ...and how far beyond that the (noisy) estimate may widen the view
 
 
 def _color(name: str) -> str:
@@ -64,9 +68,35 @@ def _controlled(mask: np.ndarray | None) -> list[int]:
     return [] if mask is None else [int(j) for j in np.flatnonzero(mask.any((0, 2)))]
 
 
+def _preview_box(joints: np.ndarray, js: list[int], target: np.ndarray | None,
+                 mask: np.ndarray | None) -> tuple[list[float], list[float]]:
+    """x and z ranges of the live preview: the targets (and start) with a margin, plus the
+    estimate where it stays within a few metres of them. Early denoising estimates are noise
+    tens of metres wide; autoscaling to them squeezes a 2 m path into a dot."""
+    pts = [np.zeros((1, 2))]
+    if mask is not None and target is not None:
+        for j in js:
+            f = np.flatnonzero(mask[:, j, 0] | mask[:, j, 2])
+            if len(f):
+                pts.append(target[f, j][:, [0, 2]])
+    anchor = np.concatenate(pts)
+    lo, hi = anchor.min(0) - PREVIEW_MARGIN_M, anchor.max(0) + PREVIEW_MARGIN_M
+    est = joints[0][:, js][:, :, [0, 2]].reshape(-1, 2)
+    est = est[np.isfinite(est).all(1)]
+    if len(est):
+        q_lo, q_hi = np.percentile(est, 2, axis=0), np.percentile(est, 98, axis=0)
+        lo = np.minimum(lo, np.maximum(q_lo, lo - PREVIEW_REACH_M))
+        hi = np.maximum(hi, np.minimum(q_hi, hi + PREVIEW_REACH_M))
+    centre, half = (lo + hi) / 2, max(float((hi - lo).max()) / 2, 1.0)   # square, at least 2 m
+    return [centre[0] + half, centre[0] - half], [centre[1] - half, centre[1] + half]   # x reversed: +x left
+
+
 def preview_figure(joints: np.ndarray, target: np.ndarray | None, mask: np.ndarray | None,
                    step: int, total: int) -> go.Figure:
-    """Top view of the current x0 estimate (sample 0) of the controlled joints (pelvis if none)."""
+    """Top view of the current x0 estimate (sample 0) of the controlled joints (pelvis if none).
+
+    joints (N, T, 22, 3) metres; target / mask (T, 22, 3) or None.
+    """
     fig = go.Figure()
     js = _controlled(mask) or [0]
     for j in js:
@@ -79,33 +109,42 @@ def preview_figure(joints: np.ndarray, target: np.ndarray | None, mask: np.ndarr
             tz = np.where(mask[f, j, 2], target[f, j, 2], joints[0, f, j, 2])
             fig.add_trace(go.Scatter(x=tx, y=tz, mode="markers", name=f"{name} target", showlegend=False,
                                      marker=dict(color=_color(name), size=8, symbol="x")))
-    fig.update_layout(**_LAYOUT, height=300, title=dict(text=f"Denoising step {step}/{total}: current estimate (top view)", x=0.02),
-                      xaxis=dict(title="x (m)", autorange="reversed"), yaxis=dict(title="z (m)", scaleanchor="x"))
+    xr, zr = _preview_box(joints, js, target, mask)
+    fig.update_layout(**{**_LAYOUT, "legend": _LEGEND_TOP}, height=320,
+                      title=dict(text=f"Step {step}/{total}: current estimate (top view)", x=0.02, y=0.98),
+                      # Equal metres on both axes by shrinking the plot area, never by widening a range.
+                      xaxis=dict(title="x (m)", range=xr, constrain="domain"),
+                      yaxis=dict(title="z (m, forward)", range=zr, scaleanchor="x", constrain="domain"))
     return fig
 
 
 def trajectory_figure(joints: np.ndarray, target: np.ndarray | None, mask: np.ndarray | None,
                       fps: int = FPS) -> go.Figure:
-    """x, y, z over time of each controlled joint (all variations) against its targets.
+    """x, y, z over time (three stacked rows) of each controlled joint, all variations, vs targets.
 
-    joints (N, T, 22, 3); target / mask (T, 22, 3).
+    joints (N, T, 22, 3); target / mask (T, 22, 3). The legend sits above the plots, clear of
+    every axis label, and the rows fit a phone's width.
     """
     js = _controlled(mask) or [0]
-    fig = make_subplots(rows=1, cols=3, subplot_titles=("x (m)", "y (m, up)", "z (m, forward)"))
+    fig = make_subplots(rows=3, cols=1, shared_xaxes=True, vertical_spacing=0.04)
     t = np.arange(joints.shape[1]) / fps
     for j in js:
         name = JOINT_NAMES[j]
         for a in range(3):
             for n in range(joints.shape[0]):
                 fig.add_trace(go.Scatter(x=t, y=joints[n, :, j, a], mode="lines", legendgroup=name,
-                                         name=name if n == 0 else f"{name} v{n + 1}", showlegend=(a == 0),
+                                         name=name if n == 0 else f"{name} v{n + 1}",
+                                         showlegend=(a == 0 and (n == 0 or len(js) == 1)),
                                          line=dict(color=_color(name), width=2, dash="solid" if n == 0 else "dot")),
-                              row=1, col=a + 1)
+                              row=a + 1, col=1)
             if mask is not None and mask[:, j, a].any():
                 f = np.flatnonzero(mask[:, j, a])
                 fig.add_trace(go.Scatter(x=f / fps, y=target[f, j, a], mode="markers", legendgroup=name,
-                                         name=f"{name} target", showlegend=(a == 0),
-                                         marker=dict(color=_color(name), size=7, symbol="x")), row=1, col=a + 1)
-    fig.update_layout(**_LAYOUT, height=300, title=dict(text="Controlled joints vs targets (× = target)", x=0.02))
-    fig.update_xaxes(title_text="time (s)")
+                                         name="target (×)", showlegend=(a == 0 and j == js[0]),
+                                         marker=dict(color=_color(name), size=7, symbol="x")), row=a + 1, col=1)
+    for a, label in enumerate(("x (m)", "y (m, up)", "z (m, fwd)")):
+        fig.update_yaxes(title_text=label, row=a + 1, col=1, title_standoff=4)
+    fig.update_xaxes(title_text="time (s)", row=3, col=1)
+    fig.update_layout(**{**_LAYOUT, "legend": _LEGEND_TOP, "margin": dict(l=10, r=10, t=70, b=40)}, height=460,
+                      title=dict(text="Controlled joints vs targets", x=0.02, y=0.985))
     return fig

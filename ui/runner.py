@@ -1,23 +1,16 @@
-"""Run one generation for the studio or the API: validate, stream progress, export files.
+"""One generation request for the studio or the API: validate it, and export what it produced.
 
-No gradio here: ``run_generation`` is a plain generator yielding ``Progress`` events and one
-final ``RunRecord``; the UI and the API map those to their outputs. The pipeline's blocking
-``generate`` runs in a worker thread whose per-step callback feeds a queue, so the generator
-can stream every step and a cancel flag (or the client going away) stops the sampler.
+No gradio here. ``make_request`` turns raw UI / API values into a validated ``RunRequest``
+(``ValueError`` naming the field otherwise); ``export_result`` writes a finished result into a run
+folder atomically (``ui.outputs.OutputStore``) and returns the ``RunRecord`` the UI shows and the
+history keeps. Running a request (threads, slots, cancel, streaming) is ``ui.lifecycle``.
 """
 from __future__ import annotations
 
 import json
 import math
-import os
-import queue
-import tempfile
-import threading
 import time
-import uuid
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -26,21 +19,23 @@ from omni.export import write_glb, write_npy
 from omni.io.bvh import write_bvh
 from omni.motion.skeleton import FPS
 from ui.control_model import parse_control_text, seconds_to_frames
+from ui.knobs import PRESETS, parse_knobs
+from ui.outputs import OutputStore
 
-PRESETS: tuple[str, ...] = ("fast", "default", "paper")
 MAX_VARIATIONS: int = 4
 MAX_PROMPT_CHARS: int = 500
 MAX_SEED: int = 2**31 - 1
 
-
-def output_root() -> Path:
-    """Where runs are written: ``$OMNI_OUTPUTS`` or a folder in the system temp dir (served by gradio)."""
-    return Path(os.environ.get("OMNI_OUTPUTS", Path(tempfile.gettempdir()) / "omnicontrol-studio"))
+__all__ = ["PRESETS", "MAX_VARIATIONS", "RunRequest", "RunRecord", "make_request", "export_result"]
 
 
 @dataclass(frozen=True)
 class RunRequest:
-    """Everything one run needs, validated (see ``make_request``)."""
+    """Everything one run needs, validated (see ``make_request``).
+
+    ``overrides``: ``OmniControlPipeline.generate`` keywords from the Advanced knobs;
+    ``foot_cleanup``: None when the engine has no such option (then it is not passed).
+    """
     prompt: str
     control: dict[str, Any] | None
     length: int                     # frames
@@ -49,13 +44,25 @@ class RunRequest:
     preset: str = "default"
     overrides: dict[str, float] = field(default_factory=dict)
     steps: int | None = None
+    foot_cleanup: bool | None = None
 
     @property
     def length_seconds(self) -> float:
         return self.length / FPS
 
+    def generate_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of ``pipeline.generate`` (progress / should_stop are added by the runner)."""
+        kw: dict[str, Any] = dict(control=self.control, length=self.length, seed=self.seed,
+                                  num_samples=self.num_samples, preset=self.preset, steps=self.steps,
+                                  **self.overrides)
+        if self.foot_cleanup is not None:
+            kw["foot_cleanup"] = self.foot_cleanup
+        return kw
+
 
 def _int(value: Any, name: str, lo: int, hi: int) -> int:
+    if isinstance(value, bool):
+        raise ValueError(f"{name}: {value!r} is not a number")
     try:
         f = float(value)
     except (TypeError, ValueError):
@@ -68,11 +75,14 @@ def _int(value: Any, name: str, lo: int, hi: int) -> int:
 
 
 def make_request(prompt: Any, control: Any, length_seconds: Any, seed: Any, preset: Any = "default",
-                 num_samples: Any = 1, cfg_scale: Any = None, guidance_iters: Any = None,
-                 guidance_lr: Any = None, steps: Any = None) -> RunRequest:
-    """Validate raw UI/API values into a RunRequest; ValueError naming the field otherwise.
+                 num_samples: Any = 1, knobs: dict[str, Any] | None = None, steps: Any = None,
+                 foot_cleanup: Any = None) -> RunRequest:
+    """Validate raw UI / API values into a RunRequest; ValueError naming the field otherwise.
 
-    ``control`` is a control dict, a JSON string or empty/None (text only).
+    ``control``: a control dict, a JSON string or empty / None (text only). ``knobs``: the
+    Advanced fields by name (``ui.knobs.KNOBS``; blank = the preset's value; a knob that does
+    nothing with this preset is refused). ``steps``: the server's default step count (tests,
+    slow machines); a ``steps`` knob wins over it.
     """
     if prompt is None:
         prompt = ""
@@ -80,37 +90,25 @@ def make_request(prompt: Any, control: Any, length_seconds: Any, seed: Any, pres
         raise ValueError(f"prompt: expected text, got {type(prompt).__name__}")
     if len(prompt) > MAX_PROMPT_CHARS:
         raise ValueError(f"prompt: {len(prompt)} characters is more than {MAX_PROMPT_CHARS}")
+    if "\x00" in prompt:
+        raise ValueError("prompt: contains a NUL character")
     length = seconds_to_frames(length_seconds)
     if isinstance(control, dict):
-        control = parse_control_text(json.dumps(control), length)
-    else:
-        control = parse_control_text(control, length)
+        control = json.dumps(control)
+    control = parse_control_text(control, length)
     if preset not in PRESETS:
         raise ValueError(f"preset: {preset!r} is not one of {', '.join(PRESETS)}")
-    overrides: dict[str, float] = {}
-    for name, value, lo, hi in (("cfg_scale", cfg_scale, 0.0, 20.0), ("guidance_iters", guidance_iters, 0, 1000),
-                                ("guidance_lr", guidance_lr, 0.0, 10.0)):
-        if value is None or value == "":
-            continue
-        try:
-            v = float(value)
-        except (TypeError, ValueError):
-            raise ValueError(f"{name}: {value!r} is not a number") from None
-        if not (math.isfinite(v) and lo <= v <= hi):
-            raise ValueError(f"{name}: {value!r} is outside {lo:g}–{hi:g}")
-        overrides[name] = int(v) if name == "guidance_iters" else v
+    overrides = parse_knobs(knobs, preset)
+    server_steps = None if steps in (None, "") else _int(steps, "steps", 1, 1000)
+    chosen_steps = overrides.pop("steps", None)
+    if foot_cleanup is not None and not isinstance(foot_cleanup, (bool, np.bool_)):
+        raise ValueError(f"foot_cleanup: expected true or false, got {foot_cleanup!r}")
     return RunRequest(prompt=prompt.strip(), control=control, length=length,
-                      seed=_int(seed, "seed", 0, MAX_SEED), num_samples=_int(num_samples, "num_samples", 1, MAX_VARIATIONS),
+                      seed=_int(seed, "seed", 0, MAX_SEED),
+                      num_samples=_int(num_samples, "num_samples", 1, MAX_VARIATIONS),
                       preset=preset, overrides=overrides,
-                      steps=None if steps in (None, "") else _int(steps, "steps", 1, 1000))
-
-
-@dataclass
-class Progress:
-    """One diffusion step: ``preview`` (N, T, 22, 3) metres on preview steps, else None."""
-    step: int
-    total: int
-    preview: np.ndarray | None = None
+                      steps=int(chosen_steps) if chosen_steps is not None else server_steps,
+                      foot_cleanup=None if foot_cleanup is None else bool(foot_cleanup))
 
 
 @dataclass
@@ -144,10 +142,6 @@ class RunRecord:
         return d
 
 
-class Cancelled(Exception):
-    """The run was stopped by the user."""
-
-
 def _jsonable(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {str(k): _jsonable(v) for k, v in obj.items()}
@@ -157,77 +151,46 @@ def _jsonable(obj: Any) -> Any:
         return obj.tolist()
     if isinstance(obj, np.generic):
         return obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
     if isinstance(obj, (str, int, float, bool)) or obj is None:
         return obj
     return str(obj)
 
 
-def export_result(result: Any, request: RunRequest, run_dir: Path, seconds: float) -> RunRecord:
-    """Write GLB + BVH per variation, joints .npy, control JSON and metrics JSON into ``run_dir``."""
-    run_dir.mkdir(parents=True, exist_ok=True)
+def _public_settings(settings: dict[str, Any]) -> dict[str, Any]:
+    """The engine's settings without server details (the checkpoint's path on this machine)."""
+    out = {k: v for k, v in settings.items() if k != "checkpoint"}
+    if "checkpoint" in settings:
+        out["checkpoint_name"] = str(settings["checkpoint"]).rstrip("/").rsplit("/", 1)[-1]
+    return out
+
+
+def export_result(result: Any, request: RunRequest, store: OutputStore, seconds: float) -> RunRecord:
+    """Write GLB + BVH per variation, joints .npy, control JSON and metrics JSON as one run folder.
+
+    The folder appears complete or not at all (``OutputStore.new_run``); OSError (a full disk)
+    propagates after the partial folder is removed.
+    """
     joints = np.asarray(result.joints, dtype=np.float32)
     target = None if request.control is None else np.asarray(result.target)
     mask = None if request.control is None else np.asarray(result.target_mask, dtype=bool)
-    glbs, bvhs = [], []
-    for i in range(joints.shape[0]):
-        glbs.append(str(write_glb(run_dir / f"motion_{i + 1}.glb", joints[i], target, mask, fps=result.fps)))
-        bvh = run_dir / f"motion_{i + 1}.bvh"
-        write_bvh(bvh, joints[i], fps=result.fps)
-        bvhs.append(str(bvh))
-    npy = str(write_npy(run_dir / "joints.npy", joints))
-    control = {"joints": {}} if request.control is None else request.control
-    control_path = run_dir / "control.json"
-    control_path.write_text(json.dumps({**control, "text": request.prompt}, indent=1))
     metrics = _jsonable(list(result.metrics))
     errors = _jsonable(list(result.keyframe_errors))
-    record = RunRecord(run_id=run_dir.name, created=time.time(), request=request, glb=glbs, bvh=bvhs, npy=npy,
-                       control_json=str(control_path), metrics_json=str(run_dir / "metrics.json"),
-                       metrics=metrics, keyframe_errors=errors, settings=_jsonable(dict(result.settings)),
-                       seconds=seconds)
-    Path(record.metrics_json).write_text(json.dumps(record.summary(), indent=1))
+    settings = _jsonable(_public_settings(dict(result.settings)))
+    n = joints.shape[0]
+    with store.new_run() as (staging, final):
+        for i in range(n):
+            write_glb(staging / f"motion_{i + 1}.glb", joints[i], target, mask, fps=result.fps)
+            write_bvh(staging / f"motion_{i + 1}.bvh", joints[i], fps=result.fps)
+        write_npy(staging / "joints.npy", joints)
+        control = {"joints": {}} if request.control is None else request.control
+        (staging / "control.json").write_text(json.dumps({**control, "text": request.prompt}, indent=1))
+        record = RunRecord(run_id=final.name, created=time.time(), request=request,
+                           glb=[str(final / f"motion_{i + 1}.glb") for i in range(n)],
+                           bvh=[str(final / f"motion_{i + 1}.bvh") for i in range(n)],
+                           npy=str(final / "joints.npy"), control_json=str(final / "control.json"),
+                           metrics_json=str(final / "metrics.json"), metrics=metrics, keyframe_errors=errors,
+                           settings=settings, seconds=seconds)
+        (staging / "metrics.json").write_text(json.dumps(record.summary(), indent=1))
     return record
-
-
-def run_generation(pipeline: Any, request: RunRequest, cancel: threading.Event | None = None,
-                   preview_every: int = 5, out_root: Path | None = None) -> Iterator[Progress | RunRecord]:
-    """Yield ``Progress`` for every diffusion step, then the ``RunRecord``.
-
-    ``cancel.set()`` stops the sampler at its next step (raises ``Cancelled``); closing the
-    generator (a client that went away) does the same, so the worker never outlives the run.
-    """
-    cancel = cancel or threading.Event()
-    events: queue.Queue = queue.Queue()
-    started = time.perf_counter()
-
-    def on_step(step: int, total: int, preview: Any) -> bool:
-        show = step == 1 or step == total or step % max(1, preview_every) == 0
-        events.put(("step", Progress(step, total, np.asarray(preview) if show and preview is not None else None)))
-        return not cancel.is_set()
-
-    def work() -> None:
-        try:
-            result = pipeline.generate(request.prompt, control=request.control, length=request.length,
-                                       seed=request.seed, num_samples=request.num_samples, preset=request.preset,
-                                       steps=request.steps, progress=on_step, **request.overrides)
-            events.put(("done", result))
-        except BaseException as e:  # handed to the consumer thread, which re-raises it
-            events.put(("error", e))
-
-    worker = threading.Thread(target=work, name="omni-generate", daemon=True)
-    worker.start()
-    try:
-        while True:
-            kind, payload = events.get()
-            if kind == "step":
-                yield payload
-            elif kind == "error":
-                if cancel.is_set() or type(payload).__name__ == "GenerationCancelled":
-                    raise Cancelled("generation cancelled") from payload
-                raise payload
-            else:
-                run_dir = (out_root or output_root()) / f"run_{time.strftime('%Y%m%d_%H%M%S')}_{uuid.uuid4().hex[:6]}"
-                yield export_result(payload, request, run_dir, time.perf_counter() - started)
-                return
-    finally:
-        cancel.set()          # no-op after a normal finish; stops the sampler otherwise
-        worker.join(timeout=30)

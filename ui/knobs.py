@@ -1,0 +1,111 @@
+"""The studio's sampling knobs ("Advanced"): which ones exist, and which preset each one acts on.
+
+Every knob maps to one ``OmniControlPipeline.generate`` override and lists the guidance rules it
+changes, so a knob is only offered (and only accepted) where it changes the result: the L-BFGS
+presets (``fast``, ``default``) have no step size, the official rule of ``paper`` has no early-exit
+tolerance. Preset values come from ``omni.pipeline.PRESETS`` and ``GuidanceConfig.preset`` (one
+source of truth); a blank knob means "the preset's value".
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from omni.guidance import GuidanceConfig
+from omni.pipeline import PRESETS as ENGINE_PRESETS
+
+PRESETS: tuple[str, ...] = tuple(ENGINE_PRESETS)
+ANY_RULE = "*"
+
+
+@dataclass(frozen=True)
+class Knob:
+    """One advanced setting. ``scale``: engine value = UI value × scale (e.g. cm → m)."""
+    name: str
+    label: str
+    override: str                 # keyword of OmniControlPipeline.generate
+    lo: float
+    hi: float
+    integer: bool
+    rules: tuple[str, ...]        # guidance rules it acts on (ANY_RULE: every preset)
+    scale: float = 1.0
+    needs_control: bool = False   # spatial-guidance knobs do nothing without keyframes
+    info: str = ""
+
+    def applies_to(self, preset: str) -> bool:
+        return ANY_RULE in self.rules or rule_of(preset) in self.rules
+
+    def preset_value(self, preset: str) -> float | int | None:
+        """The preset's own value, in UI units (the placeholder of a blank field)."""
+        settings = ENGINE_PRESETS[preset]
+        if self.override in settings:
+            value = settings[self.override]
+        else:
+            field = {"guidance_iters": "iters_early", "guidance_iters_late": "iters_late",
+                     "guidance_tol": "tol", "guidance_strength": "scale"}[self.override]
+            value = getattr(GuidanceConfig.preset(settings["guidance"]), field)
+        if value is None:
+            return None
+        value = value / self.scale
+        return int(round(value)) if self.integer else round(float(value), 4)
+
+    def parse(self, raw: Any, preset: str) -> float | int | None:
+        """UI / API value → engine value; None for blank; ValueError naming the knob."""
+        if raw is None or (isinstance(raw, str) and not raw.strip()):
+            return None
+        if isinstance(raw, bool):
+            raise ValueError(f"{self.name}: {raw!r} is not a number")
+        try:
+            v = float(raw)
+        except (TypeError, ValueError):
+            raise ValueError(f"{self.name}: {raw!r} is not a number") from None
+        if not math.isfinite(v) or not self.lo <= v <= self.hi:
+            raise ValueError(f"{self.name}: {raw!r} is outside {self.lo:g}–{self.hi:g}")
+        if self.integer and v != int(v):
+            raise ValueError(f"{self.name}: {raw!r} is not a whole number")
+        if not self.applies_to(preset):
+            raise ValueError(f"{self.name}: has no effect with preset {preset!r} "
+                             f"({rule_of(preset)} guidance); leave it blank")
+        return int(v) if self.integer else v * self.scale
+
+
+def rule_of(preset: str) -> str:
+    return GuidanceConfig.preset(ENGINE_PRESETS[preset]["guidance"]).rule
+
+
+_GUIDED = ("lbfgs", "official", "paper", "adam", "normalized")
+KNOBS: tuple[Knob, ...] = (
+    Knob("cfg_scale", "CFG scale (text)", "cfg_scale", 0.0, 20.0, False, (ANY_RULE,),
+         info="how strongly the prompt is followed"),
+    Knob("steps", "Denoising steps", "steps", 1, 1000, True, (ANY_RULE,),
+         info="fewer is faster and rougher"),
+    Knob("guidance_iters", "Guidance iterations per step", "guidance_iters", 0, 1000, True, _GUIDED,
+         needs_control=True, info="K_e: spatial-guidance iterations on every step"),
+    Knob("guidance_iters_late", "Iterations on the last steps", "guidance_iters_late", 0, 1000, True, _GUIDED,
+         needs_control=True, info="K_l: iterations on the final steps"),
+    Knob("guidance_tol_cm", "Stop guidance at error (cm)", "guidance_tol", 0.05, 50.0, False, ("lbfgs",),
+         scale=0.01, needs_control=True, info="early exit once every keyframe is this close"),
+    Knob("guidance_strength", "Guidance step size (numerator)", "guidance_strength", 0.01, 200.0, False,
+         ("official", "paper"), needs_control=True, info="the official rule's 20 in 20·Σ/V"),
+)
+KNOB_BY_NAME: dict[str, Knob] = {k.name: k for k in KNOBS}
+
+
+def parse_knobs(values: dict[str, Any] | None, preset: str) -> dict[str, float | int]:
+    """``{knob name: raw}`` → ``{generate override: value}`` (blank ones dropped)."""
+    out: dict[str, float | int] = {}
+    for name, raw in (values or {}).items():
+        if name not in KNOB_BY_NAME:
+            raise ValueError(f"{name}: unknown setting; expected one of {', '.join(KNOB_BY_NAME)}")
+        value = KNOB_BY_NAME[name].parse(raw, preset)
+        if value is not None:
+            out[KNOB_BY_NAME[name].override] = value
+    return out
+
+
+def preset_summary(preset: str) -> str:
+    """One line: what the preset does, with the values a blank knob keeps."""
+    parts = [f"{k.label.lower()} {k.preset_value(preset)}" for k in KNOBS
+             if k.applies_to(preset) and k.preset_value(preset) is not None]
+    return f"`{preset}` · {rule_of(preset)} guidance · " + " · ".join(parts)
