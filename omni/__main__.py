@@ -20,6 +20,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "import-motion": ("omni.commands.import_motion", "import a BVH / joints / features file as the 22 joints, with a report"),
     "use-motion": ("omni.commands.use_motion", "use a motion as control (follow / inbetween / edit), optionally generate"),
 }
+    "generate-long": ("omni.commands.generate_long", "a JSON timeline of prompts -> one motion of up to 60 s"),
+    "generate-scene": ("omni.commands.generate_scene", "a motion in a scene mesh (a scene preset, or mesh + prompt)"),
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -465,15 +465,17 @@ def _point_depth(c: Constraint, p: Sequence[float | None]) -> float | None:
 
 
 def constraint_conflicts(keyframes: Iterable[Mapping[str, Any]], constraints: Sequence[Constraint], length: int,
-                         where: str = "constraints") -> list[str]:
+                         where: str = "constraints", labels: Sequence[str] | None = None) -> list[str]:
     """Contradictions a motion can never satisfy, each naming both fields.
 
     ``keyframes``: :meth:`omni.control.ControlSpec.keyframes` rows (``joint``, ``joint_index``,
     ``frame``, ``target`` with None for free axes, plus an optional ``where`` label). Checked: a
     keyframe on the forbidden side of a constraint that applies to its joint and frame (by more
     than 1 mm), and two "stay within" constraints of one joint (above / below / inside) whose
-    allowed intervals on an axis do not intersect over a common frame.
+    allowed intervals on an axis do not intersect over a common frame. ``labels``: the field
+    name of each constraint (default ``constraints[i]``).
     """
+    name = (lambda i: labels[i]) if labels is not None else (lambda i: f"{where}[{i}]")
     out: list[str] = []
     for row in keyframes:
         for i, c in enumerate(constraints):
@@ -485,7 +487,7 @@ def constraint_conflicts(keyframes: Iterable[Mapping[str, Any]], constraints: Se
             d = _point_depth(c, row["target"])
             if d is not None and d > 1e-3:
                 label = row.get("where") or f"joints.{row['joint']} frame {row['frame']}"
-                out.append(f"{where}[{i}]: contradicts the keyframe {label} (it lies {d * 100:.1f} cm on the "
+                out.append(f"{name(i)}: contradicts the keyframe {label} (it lies {d * 100:.1f} cm on the "
                            f"forbidden side of {c.describe()})")
     for i, a in enumerate(constraints):
         ia = _interval_of(a)
@@ -501,7 +503,7 @@ def constraint_conflicts(keyframes: Iterable[Mapping[str, Any]], constraints: Se
                 lo, hi = max(ia[axis][0], ib[axis][0]), min(ia[axis][1], ib[axis][1])
                 if lo > hi:
                     frames = _overlap(a, b, length)
-                    out.append(f"{where}[{k}]: contradicts {where}[{i}] for {JOINT_NAMES[min(common)]} on frames "
+                    out.append(f"{name(k)}: contradicts {name(i)} for {JOINT_NAMES[min(common)]} on frames "
                                f"{frames[0]}..{frames[1]} (no {_AXES[axis]} satisfies both)")
                     break
     return out
