@@ -14,6 +14,8 @@ Scene layout (all names are stable, tests and the studio rely on them):
   the target position (free axes take the generated joint's value at that frame), whose scale
   pulses around its keyframe (scale animation) so the viewer sees *when* it applies.
 - ``floor``: a quad at y = 0 covering the motion's footprint plus a margin.
+- ``scene_<part>`` (optional, ``scene=``): static meshes of a scene (:mod:`omni.scene`), one
+  node and material per part, so the motion is shown in its room / doorway / stairs.
 
 Animation duration: the clip has ``T`` keyframes at ``t_i = i / fps``, so it lasts
 ``(T − 1) / fps`` seconds (the time of the last frame). Materials are PBR metallic-roughness.
@@ -23,7 +25,7 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -34,6 +36,7 @@ from omni.motion.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS
 
 _FLOAT = g.FLOAT
 _USHORT = g.UNSIGNED_SHORT
+_UINT = g.UNSIGNED_INT
 # Marker pulse: markers are drawn at full size this many frames around their keyframe.
 _PULSE_FRAMES = 4
 # Above this many markers the pulse animation would dominate the file; markers stay static.
@@ -152,7 +155,7 @@ class _Builder:
 
     def accessor(self, data: np.ndarray, kind: str, target: int | None = None, minmax: bool = False) -> int:
         data = np.ascontiguousarray(data)
-        comp = _USHORT if data.dtype == np.uint16 else _FLOAT
+        comp = {np.dtype(np.uint16): _USHORT, np.dtype(np.uint32): _UINT}.get(data.dtype, _FLOAT)
         while len(self.blob) % 4:
             self.blob.append(0)
         view = g.BufferView(buffer=0, byteOffset=len(self.blob), byteLength=data.nbytes, target=target)
@@ -167,11 +170,12 @@ class _Builder:
         self.gltf.accessors.append(acc)
         return len(self.gltf.accessors) - 1
 
-    def material(self, name: str) -> int:
+    def material(self, name: str, color: tuple[float, ...] | None = None) -> int:
+        rgba = list(_COLORS[name] if color is None else color)
         self.gltf.materials.append(g.Material(
-            name=name, doubleSided=True,
-            pbrMetallicRoughness=g.PbrMetallicRoughness(baseColorFactor=list(_COLORS[name]),
-                                                        metallicFactor=0.0, roughnessFactor=0.6)))
+            name=name, doubleSided=True, alphaMode="BLEND" if rgba[3] < 1 else "OPAQUE",
+            pbrMetallicRoughness=g.PbrMetallicRoughness(baseColorFactor=rgba, metallicFactor=0.0,
+                                                        roughnessFactor=0.6)))
         return len(self.gltf.materials) - 1
 
     def mesh(self, name: str, geom: tuple[int, int, int], material: int) -> int:
@@ -194,13 +198,37 @@ def _side(name: str) -> str:
     return "left" if name.startswith("left_") else "right" if name.startswith("right_") else "center"
 
 
+def _add_scene(b: _Builder, parts: Sequence[tuple], root_children: list[int]) -> None:
+    """Static scene meshes ``(name, positions (V, 3), normals (V, 3), indices (K,) uint32, rgba)``."""
+    for name, pos, nrm, idx, rgba in parts:
+        geom = b.geometry(np.asarray(pos, np.float32), np.asarray(nrm, np.float32), np.asarray(idx, np.uint32))
+        mat = b.material("floor", tuple(float(c) for c in rgba))
+        b.gltf.materials[mat].name = f"scene_{name}"
+        root_children.append(b.node(name=f"scene_{name}", mesh=b.mesh(f"scene_{name}", geom, mat)))
+
+
+def scene_gltf(parts: Sequence[tuple]) -> g.GLTF2:
+    """A static glTF of scene parts only (``omni.scene.Scene.glb_parts``)."""
+    b = _Builder()
+    children: list[int] = []
+    _add_scene(b, parts, children)
+    b.gltf.scenes.append(g.Scene(name="scene", nodes=[b.node(name="OmniScene", children=children)]))
+    b.gltf.scene = 0
+    b.gltf.buffers.append(g.Buffer(byteLength=len(b.blob)))
+    b.gltf.set_binary_blob(bytes(b.blob))
+    return b.gltf
+
+
 def build_gltf(joints: np.ndarray, target: np.ndarray | None = None, target_mask: np.ndarray | None = None,
-               fps: float = 20, floor: bool = True) -> g.GLTF2:
+               fps: float = 20, floor: bool = True, scene: Sequence[tuple] | None = None) -> g.GLTF2:
     """Build the animated glTF in memory (see the module docstring); ``write_glb`` saves it.
 
-    joints (T, 22, 3) metres; target (T, 22, 3) metres; target_mask (T, 22, 3) bool.
+    joints (T, 22, 3) metres; target (T, 22, 3) metres; target_mask (T, 22, 3) bool;
+    scene: ``omni.scene.Scene.glb_parts()`` (or a Scene) merged in as static meshes.
     """
     joints, target, target_mask = _validate(joints, target, target_mask, fps)
+    if scene is not None and hasattr(scene, "glb_parts"):
+        scene = scene.glb_parts()
     T = joints.shape[0]
     b = _Builder()
     mats = {k: b.material(k) for k in _COLORS}
@@ -263,9 +291,14 @@ def build_gltf(joints: np.ndarray, target: np.ndarray | None = None, target_mask
                 s = np.where(np.abs(frames - f) <= _PULSE_FRAMES, 1.0, 0.45)
                 animate(n, "scale", np.repeat(s[:, None], 3, 1))
 
+    if scene:
+        _add_scene(b, scene, root_children)
     if floor:
         lo = np.minimum(joints[..., [0, 2]].reshape(-1, 2).min(0), 0) - 1.0
         hi = np.maximum(joints[..., [0, 2]].reshape(-1, 2).max(0), 0) + 1.0
+        if scene:   # the floor runs under the whole scene too
+            pts = np.concatenate([np.asarray(p[1])[:, [0, 2]] for p in scene])
+            lo, hi = np.minimum(lo, pts.min(0) - 0.3), np.maximum(hi, pts.max(0) + 0.3)
         if target_mask is not None and target_mask.any():
             pts = target[target_mask.any(-1)][:, [0, 2]]
             lo, hi = np.minimum(lo, pts.min(0) - 0.5), np.maximum(hi, pts.max(0) + 0.5)
@@ -283,13 +316,15 @@ def build_gltf(joints: np.ndarray, target: np.ndarray | None = None, target_mask
 
 
 def write_glb(path: str | os.PathLike, joints: np.ndarray, target: np.ndarray | None = None,
-              target_mask: np.ndarray | None = None, fps: float = 20, floor: bool = True) -> Path:
+              target_mask: np.ndarray | None = None, fps: float = 20, floor: bool = True,
+              scene: Sequence[tuple] | None = None) -> Path:
     """Write an animated GLB of ``joints`` (T, 22, 3) metres, atomically; returns the path.
 
     target / target_mask (T, 22, 3): control targets and which axes are constrained; the
     markers appear at keyframes (any axis masked). Duration = (T − 1) / fps seconds.
+    scene: a :class:`omni.scene.Scene` (or its ``glb_parts()``) shown with the motion.
     """
-    gltf = build_gltf(joints, target, target_mask, fps=fps, floor=floor)
+    gltf = build_gltf(joints, target, target_mask, fps=fps, floor=floor, scene=scene)
     with atomic_path(path) as tmp:
         gltf.save_binary(str(tmp))
     return Path(path)

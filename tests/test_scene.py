@@ -1,0 +1,212 @@
+"""Scenes: loading (GLB / OBJ / PLY) and refusing bad files, exact and gridded signed distance,
+surfaces and contact helpers, the GLB merge, the shipped example scenes and presets, and the
+issue's test — the chair preset puts the pelvis on the seat (±3 cm) without the legs entering
+the chair."""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+
+import numpy as np
+import pygltflib
+import pytest
+import torch
+import trimesh
+
+from conftest import ROOT
+from omni.export import write_glb
+from omni.scene import Scene
+from omni.scene_contacts import SIT_PELVIS_OFFSET, STAND_FOOT_OFFSET, TOUCH_OFFSET, contact_keyframes, sit_on, touch
+from omni.scene_library import EXAMPLE_SCENES, SEAT_HEIGHT, _box
+from omni.scene_presets import SCENES_DIR, load_scene_preset, load_scene_presets
+
+VALIDATOR = ROOT / ".cache" / "node" / "node_modules" / "gltf-validator"
+LEGS = ("left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle", "left_foot", "right_foot")
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def room() -> Scene:
+    return Scene.load(SCENES_DIR / "room.glb")
+
+
+def _box_scene(lo=(0.0, 0.0, 0.0), hi=(1.0, 0.5, 2.0)) -> Scene:
+    return Scene.from_parts([("box", _box(lo, hi))], "box")
+
+
+# ----------------------------------------------------------------------------- loading
+@pytest.mark.parametrize("suffix", [".obj", ".ply", ".glb"])
+def test_load_formats(tmp_path, suffix):
+    mesh = trimesh.creation.box(extents=(0.8, 0.4, 0.6))
+    mesh.apply_translation((1.0, 0.2, 2.0))
+    path = tmp_path / f"crate{suffix}"
+    mesh.export(path)
+    scene = Scene.load(path)
+    lo, hi = scene.bounds
+    np.testing.assert_allclose(lo, [0.6, 0.0, 1.7], atol=1e-6)
+    np.testing.assert_allclose(hi, [1.4, 0.4, 2.3], atol=1e-6)
+    assert scene.name == "crate" and len(scene.faces) == 12
+
+
+def test_bad_scene_files_are_refused(tmp_path):
+    def refused(path, match, **kw):
+        with pytest.raises(ValueError, match=match):
+            Scene.load(path, **kw)
+
+    (tmp_path / "empty.obj").write_bytes(b"")
+    refused(tmp_path / "empty.obj", "empty.obj: the file is empty")
+    (tmp_path / "notes.obj").write_text("these are my notes, not a mesh\n")
+    refused(tmp_path / "notes.obj", "notes.obj: contains no triangle mesh")
+    (tmp_path / "junk.glb").write_bytes(b"\x00\x01garbage" * 10)
+    refused(tmp_path / "junk.glb", "junk.glb: not a readable mesh file")
+    refused(tmp_path / "model.fbx", "must be one of .glb")
+    refused(tmp_path / "missing.obj", "missing.obj: file not found")
+    big = trimesh.creation.icosphere(subdivisions=4)
+    big.export(tmp_path / "big.ply")
+    refused(tmp_path / "big.ply", "is more than the", max_bytes=10_000)
+    open_box = trimesh.creation.box()
+    open_box.update_faces(np.arange(len(open_box.faces)) != 0)    # one triangle missing: a hole
+    open_box.export(tmp_path / "open.obj")
+    refused(tmp_path / "open.obj", "open.obj: part .* is not a closed, manifold surface")
+    cm = trimesh.creation.box(extents=(80, 45, 60))
+    cm.export(tmp_path / "centimetres.obj")
+    refused(tmp_path / "centimetres.obj", "centimetres or z-up")
+
+
+def test_inward_winding_is_turned_out():
+    v, f = _box((0, 0, 0), (1, 1, 1))
+    scene = Scene.from_parts([("inside_out", (v, f[:, ::-1]))])
+    assert scene.signed_distance(np.array([[0.5, 0.5, 0.5]]))[0] == pytest.approx(-0.5)
+
+
+# ----------------------------------------------------------------------------- distances
+def test_exact_signed_distance_of_a_box():
+    scene = _box_scene()
+    pts = np.array([[0.5, 0.25, 1.0], [0.5, 0.9, 1.0], [1.3, 0.25, 2.4], [0.1, 0.25, 1.0], [-0.3, -0.4, 1.0]])
+    expect = [-0.25, 0.4, 0.5, -0.1, 0.5]
+    np.testing.assert_allclose(scene.signed_distance(pts), expect, atol=1e-9)
+
+
+def test_grid_matches_the_exact_distance(room):
+    grid = room.sdf_grid()
+    rng = np.random.default_rng(0)
+    lo, hi = room.bounds
+    pts = rng.uniform(lo, hi, (1500, 3))
+    exact = room.signed_distance(pts)
+    near = np.abs(exact) < 0.3
+    got = grid.query(torch.tensor(pts)).numpy()
+    err = np.abs(got - exact)[near & (exact > 0)]      # outside: where the guidance pushes from
+    assert np.percentile(err, 99) < 1.5 * grid.pitch and err.max() < 2 * grid.pitch
+    # differentiable: the gradient points away from the surface
+    p = torch.tensor([[1.0, SEAT_HEIGHT + 0.05, 1.2]], requires_grad=True)
+    grid.query(p).sum().backward()
+    assert p.grad[0, 1] > 0.5
+
+
+def test_surfaces_and_contacts(room):
+    seat = room.surface_below(1.0, 1.2)
+    assert seat.part == "chair_seat" and seat.point[1] == pytest.approx(SEAT_HEIGHT)
+    assert room.surface_below(1.0, 1.2, y_from=0.3) is None        # nothing under the seat but floor
+    assert room.surface_below(0.0, 0.0) is None
+    keys = sit_on(room, 1.0, 1.2, [100, 110], facing_deg=0.0)
+    assert keys["pelvis"][0] == pytest.approx([100, 1.0, SEAT_HEIGHT + SIT_PELVIS_OFFSET, 1.2])
+    assert keys["left_knee"][0][3] > 1.5 and keys["left_knee"][0][1] > keys["right_knee"][0][1]
+    table = touch(room, [-1.0, 2.2], [50])["right_wrist"][0]
+    assert table[1:] == pytest.approx([-1.0, 0.76 + TOUCH_OFFSET, 2.2])
+    wall = touch(room, [0.0, 1.0, 3.8], [60], joint="left_wrist")["left_wrist"][0]   # the wall ahead: z = 4
+    assert wall[1:] == pytest.approx([0.0, 1.0, 4.0 - TOUCH_OFFSET])
+    stairs = EXAMPLE_SCENES["stairs"]()
+    rows = contact_keyframes(stairs, [{"type": "stand", "at": [0.0, 1.35], "frames": [10, 14], "joint": "left_foot"},
+                                      {"type": "stand", "at": [0.0, 1.65], "time": [1.0, 1.0], "joint": "right_foot"}], 40)
+    assert [r[0] for r in rows["left_foot"]] == [10, 12, 14] and rows["left_foot"][0][2] == pytest.approx(0.15 + STAND_FOOT_OFFSET)
+    assert rows["right_foot"] == [[20, 0.0, pytest.approx(0.30 + STAND_FOOT_OFFSET), 1.65]]
+    for bad, match in [({"type": "sit", "at": [0.0, 0.0], "frames": [0, 5]}, "contacts\\[0\\]: sit: there is nothing"),
+                       ({"type": "lean", "at": [0, 0], "frames": [0, 5]}, "contacts\\[0\\].type"),
+                       ({"type": "sit", "at": [1.0, 1.2], "frames": [30, 5]}, "contacts\\[0\\]: frames"),
+                       ({"type": "sit", "at": [1.0], "frames": [0, 5]}, "contacts\\[0\\].at")]:
+        with pytest.raises(ValueError, match=match):
+            contact_keyframes(room, [bad], 40)
+
+
+# ----------------------------------------------------------------------------- export + shipped files
+def test_shipped_scenes_are_what_the_library_builds():
+    for name, build in EXAMPLE_SCENES.items():
+        built, shipped = build(), Scene.load(SCENES_DIR / f"{name}.glb")
+        assert shipped.fingerprint != "" and len(shipped.faces) == len(built.faces)
+        np.testing.assert_allclose(np.sort(shipped.vertices, 0), np.sort(built.vertices, 0), atol=1e-6)
+        assert {p.name for p in shipped.parts} == {p.name for p in built.parts}
+
+
+def test_motion_glb_carries_the_scene(tmp_path, room):
+    joints = np.zeros((30, 22, 3), np.float32)
+    joints[..., 1] = np.linspace(0.1, 1.6, 22)
+    joints[..., 2] = np.linspace(0, 1, 30)[:, None]
+    path = write_glb(tmp_path / "m.glb", joints, scene=room)
+    gl = pygltflib.GLTF2().load(str(path))
+    names = {n.name for n in gl.nodes}
+    assert {"scene_chair_seat", "scene_walls", "pelvis", "floor"} <= names
+    if shutil.which("node") and VALIDATOR.is_dir():   # the Khronos validator, as tests/test_glb.py
+        from test_glb import _VALIDATE_JS
+
+        script = tmp_path / "validate.js"
+        script.write_text(_VALIDATE_JS)
+        out = subprocess.run(["node", str(script), str(VALIDATOR), str(path)], capture_output=True, text=True, timeout=60)
+        assert json.loads(out.stdout)["numErrors"] == 0, out.stdout
+
+
+def test_scene_presets_load_and_resolve(room):
+    presets = {p.name: p for p in load_scene_presets()}
+    assert {"scene_chair_sit", "scene_armrest", "scene_low_ceiling", "scene_stairs_up"} <= set(presets)
+    chair = presets["scene_chair_sit"]
+    spec = chair.control_spec(room)
+    assert spec.length == 196 and {"pelvis", "left_knee", "right_knee"} <= set(spec.joints)
+    assert spec.joints["pelvis"][0].y == pytest.approx(SEAT_HEIGHT + SIT_PELVIS_OFFSET)
+    assert any(c.type == "no_penetration" for c in spec.constraints)
+    assert not any(c.type == "no_penetration" for c in chair.control_spec(room, scene_terms=False).constraints)
+    with pytest.raises(ValueError, match="not found"):
+        load_scene_preset("no_such_preset")
+
+
+# ----------------------------------------------------------------------------- on the shipped model
+def test_chair_preset_sits_on_the_seat_without_entering_the_chair(room):
+    from omni.motion.skeleton import JOINT_INDEX
+    from omni.pipeline import OmniControlPipeline
+
+    pipe = OmniControlPipeline.from_pretrained()
+    preset = load_scene_preset("chair_sit")
+    res = preset.generate(pipe, scene=room)
+    j = res.joints[0]
+    seat = room.surface_below(1.0, 1.2).point
+    sat = j[115:191, 0]                                    # settled on the seat
+    np.testing.assert_allclose(sat[:, [0, 2]], np.broadcast_to(seat[[0, 2]], (len(sat), 2)), atol=0.03)
+    np.testing.assert_allclose(sat[:, 1] - seat[1], SIT_PELVIS_OFFSET, atol=0.03)
+    legs = j[:, [JOINT_INDEX[n] for n in LEGS]]
+    sd = room.signed_distance(legs.reshape(-1, 3)).reshape(legs.shape[:2])
+    assert (sd >= 0).all(), float(sd.min())
+    assert all(r["frames_violated"] == 0 for r in res.constraint_report[0])
+
+
+def test_cli_generate_scene(tmp_path, capsys):
+    from omni.__main__ import main
+
+    out = tmp_path / "out"
+    assert main(["generate-scene", "--preset", "low_ceiling", "--out", str(out), "--random-init", "tiny",
+                 "--steps", "3"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["scene"]["name"] == "low_doorway" and "frames_penetrating" in report["penetration"]
+    assert len(report["constraint_report"][0]) == 3
+    names = {n.name for n in pygltflib.GLTF2().load(str(out / "motion.glb")).nodes}
+    assert "scene_low_ceiling" in names
+    assert "penetration:" in capsys.readouterr().out
+    bad = tmp_path / "bad.obj"
+    bad.write_text("not a mesh")
+    assert main(["generate-scene", "--scene", str(bad), "--text", "walk", "--out", str(out), "--random-init", "tiny"]) == 2
+    assert "bad.obj: contains no triangle mesh" in capsys.readouterr().err
