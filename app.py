@@ -56,6 +56,9 @@ def model_note(pipeline: Any) -> str:
 
 def create_app(pipeline: Any, **kwargs: Any) -> gr.Blocks:
     """The studio bound to ``pipeline`` (kwargs go to ``ui.studio.build_studio``, e.g. ``steps``)."""
+    from ui.motion_import import MotionImportCard   # the shipped cards (fresh instances per studio)
+
+    kwargs.setdefault("cards", [MotionImportCard()])
     return build_studio(pipeline, model_note=model_note(pipeline), **kwargs)
 
 

@@ -52,7 +52,9 @@ def run_preset(pipe: OmniControlPipeline, preset: str, control: ControlSpec, max
         return {"partial_s": time.perf_counter() - t0, "steps_done": max_steps}
     return {"seconds": res.settings["timing"]["total_s"], "mean_error_m": res.metrics[0]["mean_error_m"],
             "max_error_m": res.metrics[0]["max_error_m"], "steps": res.settings["steps"],
-            "iterations": res.settings["guidance_iterations"], "skating": res.metrics[0]["foot_skating_ratio"]}
+            "iterations": res.settings["guidance_iterations"], "skating": res.metrics[0]["foot_skating_ratio"],
+            "init": res.settings["init"], "keyframe_spike_share": res.metrics[0]["keyframe_spike_share"],
+            "bone_length_cv": res.metrics[0]["bone_length_cv"]}
 
 
 def late_paper_step_seconds(pipe: OmniControlPipeline, control: ControlSpec) -> float:
@@ -108,6 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
     ap.add_argument("--rules", action="store_true", help="also print the update-rule comparison table")
     ap.add_argument("--device", default=None)
+    ap.add_argument("--out", type=Path, default=None, help="also write the measured rows as JSON")
     args = ap.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -120,9 +123,10 @@ def main(argv: list[str] | None = None) -> int:
             f"control: 5 pelvis + 3 right-wrist keyframes, 196 frames; seed 0; one run each.", "",
             "| preset | sampler / steps | guidance | s / sample | mean keyframe err (m) | max err (m) | guidance iterations |",
             "|---|---|---|---|---|---|---|"]
+    measured: list[dict] = []
     for preset in args.presets.split(","):
         desc = {"fast": "DDPM 20", "default": "DDPM 50", "paper": "DDPM 1000"}[preset]
-        guide = {"fast": "L-BFGS 3/100, tol 1 cm", "default": "L-BFGS 5/50, tol 5 mm",
+        guide = {"fast": "L-BFGS 3/100, tol 1 cm, spike-free", "default": "L-BFGS 5/100, tol 5 mm, spike-free",
                  "paper": "official 10/500"}[preset]
         if preset == "paper" and args.paper_steps:
             part = run_preset(pipe, preset, control, max_steps=args.paper_steps)
@@ -133,10 +137,18 @@ def main(argv: list[str] | None = None) -> int:
                         f"at {early:.3f} s + late step {late:.1f} s) | not measured | – | – |")
         else:
             r = run_preset(pipe, preset, control)
+            measured.append({"preset": preset, "sampler": desc, "guidance": guide, **r})
             rows.append(f"| {preset} | {desc} | {guide} | {r['seconds']:.2f} | {r['mean_error_m']:.4f} | "
                         f"{r['max_error_m']:.4f} | {r['iterations']} |")
         print(rows[-1], flush=True)
     print("\n".join(rows))
+    if args.out:
+        import json
+
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"weights": weights, "threads": torch.get_num_threads(),
+                                        "control": "5 pelvis + 3 right-wrist keyframes, 196 frames, seed 0",
+                                        "rows": measured}, indent=1, default=float) + "\n")
     if args.rules:
         print()
         print("\n".join(rule_table()))

@@ -48,21 +48,27 @@ def denoising_mse(pipe, data: Path, clips: int = 48, seed: int = 0) -> dict[int,
     return {t: float(np.mean(v)) for t, v in out.items()}
 
 
-def prompt_quality(pipe, seeds: int = 2) -> dict[str, float]:
+def prompt_quality(pipe, seeds: int = 2, preset: str = "fast", **options) -> dict[str, float]:
+    """From pure noise by default (``init="noise"``): probe pass rate, mean acceleration, skating
+    and seconds per sample on one user prompt per label of :data:`PROBE_LABELS`."""
+    import time
+
     from omni.eval.metrics import foot_skating_ratio
     from omni.eval.probes import run_probe
     from omni.eval.prompts import USER_PROMPTS
     from omni.eval.smoothness import mean_acceleration
 
     passed, acc, skate = [], [], []
+    options = {"init": "noise", **options}
+    t0 = time.perf_counter()
     for lab in PROBE_LABELS:
-        res = pipe.generate(USER_PROMPTS[lab][0], length=120, seed=0, num_samples=seeds, preset="fast", init="noise")
+        res = pipe.generate(USER_PROMPTS[lab][0], length=120, seed=0, num_samples=seeds, preset=preset, **options)
         for j in res.joints:
             passed.append(run_probe(lab, j).passed)
         acc += list(mean_acceleration(res.joints))
         skate += list(foot_skating_ratio(res.joints))
     return {"probe_pass": float(np.mean(passed)), "mean_acceleration": float(np.mean(acc)),
-            "foot_skating": float(np.mean(skate))}
+            "foot_skating": float(np.mean(skate)), "s_per_sample": (time.perf_counter() - t0) / len(passed)}
 
 
 def main() -> None:

@@ -70,7 +70,7 @@ _PARENTS = [PARENTS[j] for j in _CHILDREN]
 
 
 # The spike-free settings of the default / fast presets (benchmarks/control_quality.py).
-SPIKE_FREE = {"smooth_frames": 8.0, "bone_weight": 1.0, "despike_frames": 1.5, "polish_iters": 40}
+SPIKE_FREE = {"smooth_frames": 8.0, "bone_weight": 1.0, "despike_frames": 1.5, "polish_iters": 60}
 
 
 @dataclass(frozen=True)
@@ -128,6 +128,12 @@ class GuidanceConfig:
     # weight of Σ (Δ feature)² (normalised units) in the polish objective; measured: 1e-3 leaves
     # bone CV at 0.6-1 %, 1e-4 at 0.2-0.3 % (lift-box, walk) with keyframes 1 mm.
     polish_stay: float = 1e-4
+    # weight of Σ (second difference)² of the *controlled* joints (any keyframe in the sample) in
+    # the polish: a dense path met to ±1 cm with per-frame residuals still jitters by 4 cm of
+    # second difference; the targets are smooth, so smoothness and accuracy agree. Measured
+    # (pelvis circle, lift box): 0 -> every dense key spikes; 1.0 -> 2.1 cm / 4.6 mm errors;
+    # 0.1 with 60 iterations -> 1 % spikes, 1.5 cm / 2.2 mm.
+    polish_accel: float = 0.1
 
     def __post_init__(self) -> None:
         if self.rule not in RULES:
@@ -148,7 +154,7 @@ class GuidanceConfig:
             raise ValueError(f"GuidanceConfig.variable must be 'mu' or 'x_t', got {self.variable!r}")
         if isinstance(self.polish_iters, bool) or not isinstance(self.polish_iters, int) or self.polish_iters < 0:
             raise ValueError(f"GuidanceConfig.polish_iters must be a non-negative int, got {self.polish_iters!r}")
-        for name in ("smooth_frames", "bone_weight", "despike_frames", "polish_stay"):
+        for name in ("smooth_frames", "bone_weight", "despike_frames", "polish_stay", "polish_accel"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"GuidanceConfig.{name} must be a non-negative number, got {v!r}")
@@ -518,6 +524,9 @@ class SpatialGuidance:
         target, mask = target.to(base), mask.to(base.device)
         real = (torch.ones(base.shape[:2], dtype=base.dtype, device=base.device) if frame_mask is None
                 else frame_mask.to(base))[..., None]
+        # [B, 1, 22, 1]: joints with any keyframe; [B, T-2, 1, 1]: second differences of real frames
+        controlled = mask.any(-1).any(1).to(base)[:, None, :, None]
+        real2 = (real[:, 2:] * real[:, 1:-1] * real[:, :-2])[..., None]
         opt = torch.optim.LBFGS([x], lr=1.0, max_iter=cfg.polish_iters, history_size=10,
                                 line_search_fn="strong_wolfe", tolerance_grad=1e-10, tolerance_change=1e-14)
 
@@ -526,6 +535,9 @@ class SpatialGuidance:
             joints = self.decode(torch.cat([base + x, rest], -1))
             loss = ((keyframe_errors(joints, target, mask) ** 2).sum()
                     + (real * (bone_lengths(joints) - bones) ** 2).sum() + cfg.polish_stay * (x ** 2).sum())
+            if cfg.polish_accel > 0:
+                d2 = joints[:, 2:] - 2 * joints[:, 1:-1] + joints[:, :-2]
+                loss = loss + cfg.polish_accel * (controlled * real2 * d2 ** 2).sum()
             if self.extra_loss is not None:   # the constraints hold after the polish too
                 loss = loss + self.extra_loss(joints, True)[0].sum()
             loss.backward()

@@ -68,6 +68,7 @@ _OVERRIDES: dict[str, str | None] = {
     "guidance_tol": "tol", "guidance_variable": "variable", "zero_frame0": "zero_frame0",
     "guidance_smooth_frames": "smooth_frames", "guidance_bone_weight": "bone_weight",
     "guidance_despike_frames": "despike_frames", "guidance_polish_iters": "polish_iters",
+    "guidance_polish_accel": "polish_accel",
     "realism": None, "foot_cleanup": None, "init": None, "init_strength": None,
 }
 INITS = ("noise", "retrieval", "auto")  # auto: retrieval when the model has a bank, else noise

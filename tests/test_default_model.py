@@ -38,3 +38,37 @@ def test_default_model_generates_a_short_motion_that_meets_its_keyframes(pipe):
     head, pelvis = res.joints[0, :, 15, 1], res.joints[0, :, 0, 1]
     assert (head > pelvis + 0.3).all()
     assert res.joints[0, :, [10, 11], 1].min() > -0.15
+
+
+# The shipped model from hand-written user prompts (not caption templates): each shows the asked
+# action by its kinematic probe (omni/eval/probes.py). Fixed seed, `fast` preset, CPU.
+PROBED = [("walk", "a man is walking at a normal pace"), ("run", "someone jogs quickly"),
+          ("wave_right", "a man is waving his right hand"), ("raise_both", "someone throws both arms up in the air"),
+          ("jump", "a person jumps in place")]
+
+
+@pytest.mark.parametrize("label,prompt", PROBED, ids=[p[0] for p in PROBED])
+def test_shipped_model_shows_the_asked_action(pipe, label, prompt):
+    from omni.eval.probes import run_probe
+
+    res = pipe.generate(prompt, length=120, seed=0, preset="fast")
+    result = run_probe(label, res.joints[0])
+    assert result.passed, (label, prompt, result)
+
+
+@pytest.mark.parametrize("example", ["kick_readme", "lift_box"])
+def test_shipped_model_meets_sparse_control_without_a_spike(pipe, example):
+    """The README's own kick example and the lift-box preset: keys met within 1 cm and no
+    keyframe whose second difference exceeds what real motion of that joint shows."""
+    import json
+    from pathlib import Path
+
+    if example == "kick_readme":
+        prompt, control, length = "a person kicks", {"joints": {"left_foot": [[30, 0, 1.0, 1.0]]}}, 120
+    else:
+        data = json.loads((Path(__file__).resolve().parents[1] / "examples" / "lift_box.json").read_text())
+        prompt, control, length = data["prompt"], data["control"], None
+    res = pipe.generate(prompt, control=control, length=length, seed=0, preset="default")
+    m = res.metrics[0]
+    assert m["mean_error_m"] < 0.01 and m["keyframe_spike_share"] == 0.0, m
+    assert m["bone_length_cv"] < 0.02, m

@@ -1,0 +1,199 @@
+"""Write docs/RESULTS.md and README's results block from the benchmark JSON files (no number typed by hand).
+
+    PYTHONPATH=. .venv/bin/python scripts/make_results.py
+
+Reads docs/results/{bench_sampling,control_quality,retrieval,training_curve,results}.json and
+docs/results/quality/quality.json when present; a missing file leaves its section out and says so.
+Each section names the command that produced its JSON, so every table can be reproduced.
+"""
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "docs" / "results"
+README_BEGIN, README_END = "<!-- results:begin (scripts/make_results.py) -->", "<!-- results:end -->"
+
+
+def _load(name: str) -> dict | None:
+    path = RESULTS / name
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _f(v, digits: int = 3, unit: str = "") -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, (int, float)):
+        return f"{v:.{digits}f}{unit}"
+    return str(v)
+
+
+def speed_section(d: dict) -> list[str]:
+    out = ["## Speed and keyframe accuracy per preset", "",
+           f"`OMP_NUM_THREADS=2 .venv/bin/python benchmarks/bench_sampling.py --checkpoint omni/weights/default "
+           f"--presets fast,default,paper --out docs/results/bench_sampling.json` ({d['control']}; "
+           f"{d['threads']} torch threads; weights `{d['weights']}`).", "",
+           "| preset | sampler | guidance | start | s / sample | mean keyframe err (m) | max err (m) | "
+           "keyframes that spike | bone CV | guidance iterations |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in d["rows"]:
+        out.append(f"| {r['preset']} | {r['sampler']} | {r['guidance']} | {r.get('init', '–')} | {_f(r['seconds'], 2)} | "
+                   f"{_f(r['mean_error_m'], 4)} | {_f(r['max_error_m'], 4)} | {_f(r.get('keyframe_spike_share'), 2)} | "
+                   f"{_f(r.get('bone_length_cv'), 3)} | {r['iterations']} |")
+    return out + [""]
+
+
+def control_section(d: dict) -> list[str]:
+    out = ["## Control that moves the body, not one frame", "",
+           "`.venv/bin/python benchmarks/control_quality.py --checkpoint omni/weights/default "
+           "--settings keyframes_only,default --seeds " + str(d["seeds"]) + " --out docs/results/control_quality.json "
+           "--png docs/results/control_quality.png` — `keyframes_only` is the previous default (L-BFGS on the "
+           "keyframe error alone), `default` today's (smooth correction, rigid bones near keys, despiking, polish). "
+           "A keyframe *spikes* when the controlled joint's second difference there exceeds max(3 cm, 1.5 × its "
+           "95th percentile in real clips); *neighbour error* is the 95th percentile distance from the target one "
+           "frame before / after a keyframe.", "",
+           "| scenario | setting | mean err (m) | max err (m) | keyframes that spike | max accel at key (m) | "
+           "neighbour err (m) | bone CV | mean accel (m/s²) | skating | s / sample |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in d["rows"]:
+        out.append(f"| {r['scenario']} | {r['setting']} | {_f(r['mean_error_m'], 4)} | {_f(r['max_error_m'], 4)} | "
+                   f"{_f(r['keyframe_spike_share'], 2)} | {_f(r['max_keyframe_accel_m'], 3)} | "
+                   f"{_f(r['neighbor_error_m'], 3)} | {_f(r['bone_length_cv'], 3)} | {_f(r['mean_acceleration'], 2)} | "
+                   f"{_f(r['foot_skating_ratio'], 2)} | {_f(r['s_per_sample'], 2)} |")
+    if (RESULTS / "control_quality.png").is_file():
+        out += ["", "![controlled joints around their keyframes](results/control_quality.png)"]
+    return out + [""]
+
+
+def retrieval_section(d: dict) -> list[str]:
+    out = ["## Retrieval-augmented start vs pure noise", "",
+           f"`.venv/bin/python benchmarks/retrieval.py --checkpoint omni/weights/default --preset {d['preset']} "
+           f"--prompts {d['prompts_per_label']} --seeds {d['seeds']} --out docs/results/retrieval.json` — hand-written "
+           f"user prompts ({d['prompts_per_label']} per label × {d['seeds']} seeds, {d['seconds']} s each), no control. "
+           "*novelty*: mean per-joint distance between a sample and the bank clip window it started from "
+           "(0 would be a replay); *diversity*: mean pairwise distance between samples of one prompt.", "",
+           "| start | prompt probes passed | worst label | labels with accel ≤ 1.3× real | skating | bone CV | "
+           "diversity (m) | novelty (m) | s / sample |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in d["rows"]:
+        out.append(f"| {r['setting']} | {_f(r['probe_pass'], 2)} | {_f(r['min_label_probe_pass'], 2)} | "
+                   f"{_f(r['acc_within_1.3x_share'], 2)} | {_f(r['skating'], 3)} | {_f(r['bone_cv'], 3)} | "
+                   f"{_f(r['diversity_m'], 3)} | {_f(r['novelty_m'], 3)} | {_f(r['s_per_sample'], 2)} |")
+    labels = list(d["rows"][0]["labels"])
+    out += ["", "Probe pass rate per label:", "", "| start | " + " | ".join(labels) + " |",
+            "|---|" + "---|" * len(labels)]
+    for r in d["rows"]:
+        out.append(f"| {r['setting']} | " + " | ".join(_f(r["labels"][lab]["probe_pass"], 2) for lab in labels) + " |")
+    return out + [""]
+
+
+def curve_section(d: dict) -> list[str]:
+    levels = d["noise_levels"]
+    out = ["## Quality against training steps", "",
+           "`.venv/bin/python benchmarks/training_curve.py --checkpoints omni/weights/default,runs/v2_history/step_* "
+           "--base-steps 3759 --out docs/results/training_curve.json --png docs/results/training_curve.png` — x0 MSE "
+           "of denoising the same validation clips at fixed noise levels, and from pure noise (`fast`, no retrieval) "
+           "the probe pass rate on user prompts of " + ", ".join(d["probe_labels"]) + ".", "",
+           "| checkpoint | steps | " + " | ".join(f"x0 MSE t={t}" for t in levels) +
+           " | probes passed | mean accel (m/s²) | skating |", "|---|---|" + "---|" * (len(levels) + 3)]
+    for r in d["rows"]:
+        out.append(f"| `{r['checkpoint']}` | {r['steps']} | " +
+                   " | ".join(_f(r["x0_mse"][str(t)] if str(t) in r["x0_mse"] else r["x0_mse"].get(t), 3)
+                              for t in levels) +
+                   f" | {_f(r['probe_pass'], 2)} | {_f(r['mean_acceleration'], 1)} | {_f(r['foot_skating'], 2)} |")
+    if (RESULTS / "training_curve.png").is_file():
+        out += ["", "![quality against training steps](results/training_curve.png)"]
+    return out + [""]
+
+
+def sweep_section(d: dict) -> list[str]:
+    out = ["## Sampling from pure noise: steps, sampler, CFG", "",
+           "`.venv/bin/python benchmarks/sampler_sweep.py --checkpoint omni/weights/default --seeds "
+           f"{d['seeds']} --out docs/results/sampler_sweep.json` — no control, no retrieval, default guidance.", "",
+           "| setting | prompt probes passed | mean accel (m/s²; real ≈ 3.8) | skating | s / sample |",
+           "|---|---|---|---|---|"]
+    out += [f"| {r['setting']} | {_f(r['probe_pass'], 2)} | {_f(r['mean_acceleration'], 1)} | "
+            f"{_f(r['foot_skating'], 2)} | {_f(r['s_per_sample'], 2)} |" for r in d["rows"]]
+    return out + [""]
+
+
+def table1_section(d: dict) -> list[str]:
+    a, real = d["average"], d.get("real", {})
+    return ["## Control accuracy, realism and text matching (the paper's Table 1 layout)", "",
+            "`.venv/bin/python -m omni evaluate --checkpoint omni/weights/default --data data/omni_mocap "
+            f"--evaluator runs/evaluator --out docs/results ...` ({a.get('num_samples')} samples: 6 joints × densities "
+            "1, 2, 5 keys and 25 %, 100 %; default preset). Full table: [results/results.md](results/results.md).", "",
+            "| | FID | R@3 | diversity | foot skating | Traj. err (50 cm) | Loc. err (50 cm) | Avg. err (m) | s / sample |",
+            "|---|---|---|---|---|---|---|---|---|",
+            f"| default model | {_f(a.get('fid'), 2)} | {_f(a.get('r_top3'), 3)} | {_f(a.get('diversity'), 2)} | "
+            f"{_f(a.get('skating'), 3)} | {_f(a.get('traj_fail_50cm'), 4)} | {_f(a.get('kps_fail_50cm'), 5)} | "
+            f"{_f(a.get('avg_err'), 4)} | {_f(a.get('sec_per_sample'), 2)} |",
+            f"| real test motions | {_f(real.get('fid'), 2)} | {_f(real.get('r_top3'), 3)} | "
+            f"{_f(real.get('diversity'), 2)} | {_f(real.get('skating'), 3)} | – | – | – | – |", ""]
+
+
+def quality_section(d: dict) -> list[str]:
+    lines = ["## Quality report (what a viewer sees)", "",
+             "Produced by `python -m omni quality` — see [results/quality/quality.md](results/quality/quality.md) "
+             "for the command, per-label tables and figures."]
+    overall = d.get("overall") or d.get("summary") or {}
+    if isinstance(overall, dict) and overall:
+        flat = {k: v for k, v in overall.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+        if flat:
+            lines += ["", "| " + " | ".join(flat) + " |", "|" + "---|" * len(flat),
+                      "| " + " | ".join(_f(v, 3) for v in flat.values()) + " |"]
+    return lines + [""]
+
+
+def main() -> None:
+    parts = ["# Results", "",
+             "Generated by `scripts/make_results.py` from the JSON files in `docs/results/` (each section names the "
+             "command that wrote its JSON). Measured on this project's 2-core CPU machine (no GPU), on the test "
+             "split of our dataset (`python -m omni.data build --mocap ../shared/mocap --out data/omni_mocap`); "
+             "HumanML3D and the official evaluator do not exist here, so nothing is comparable to the paper's "
+             "tables. Timings were taken with other jobs sharing the two cores unless a section says otherwise.", ""]
+    missing = []
+    for name, fn in (("bench_sampling.json", speed_section), ("control_quality.json", control_section),
+                     ("retrieval.json", retrieval_section), ("training_curve.json", curve_section),
+                     ("sampler_sweep.json", sweep_section),
+                     ("results.json", table1_section), ("quality/quality.json", quality_section)):
+        d = _load(name)
+        if d is None:
+            missing.append(name)
+            continue
+        parts += fn(d)
+    for name in ("ablations.md", "tradeoff.md"):
+        if (RESULTS / name).is_file():
+            parts += [f"## {name[:-3].capitalize()}", "",
+                      f"[results/{name}](results/{name}) — measured on the previous default model (3,759 steps, "
+                      "guidance without the spike-free terms) and not rerun this round.", ""]
+    if missing:
+        parts += ["Not measured in this round: " + ", ".join(missing) + ".", ""]
+    (ROOT / "docs" / "RESULTS.md").write_text("\n".join(parts))
+
+    readme = (ROOT / "README.md").read_text()
+    block = [README_BEGIN, ""]
+    sp, rt = _load("bench_sampling.json"), _load("retrieval.json")
+    if sp:
+        block += ["| preset | s / 196-frame controlled sample | mean keyframe error | keyframes that spike | bone CV |",
+                  "|---|---|---|---|---|"]
+        block += [f"| `{r['preset']}` | {_f(r['seconds'], 2)} | {_f(r['mean_error_m'] * 100, 2)} cm | "
+                  f"{_f(r.get('keyframe_spike_share'), 2)} | {_f(r.get('bone_length_cv'), 3)} |" for r in sp["rows"]]
+    if rt:
+        block += ["", "| start (no control, user prompts) | prompt probes passed | skating | novelty (m) |",
+                  "|---|---|---|---|"]
+        block += [f"| {r['setting']} | {_f(r['probe_pass'], 2)} | {_f(r['skating'], 3)} | {_f(r['novelty_m'], 3)} |"
+                  for r in rt["rows"]]
+    block += ["", "All tables, the commands that produce them and the training curve: "
+              "[docs/RESULTS.md](docs/RESULTS.md).", "", README_END]
+    pattern = re.compile(re.escape(README_BEGIN) + ".*?" + re.escape(README_END), re.S)
+    if not pattern.search(readme):
+        raise SystemExit(f"README.md has no {README_BEGIN} ... {README_END} block")
+    (ROOT / "README.md").write_text(pattern.sub("\n".join(block), readme))
+    print("wrote docs/RESULTS.md and README.md's results block" + (f"; missing: {missing}" if missing else ""))
+
+
+if __name__ == "__main__":
+    main()
