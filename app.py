@@ -27,7 +27,9 @@ import gradio as gr  # noqa: E402
 from omni.pipeline import OmniControlPipeline  # noqa: E402
 from ui.studio import build_studio, launch_options  # noqa: E402
 
-MAX_UPLOAD = "1mb"   # control JSON uploads; anything larger is refused by the server
+# The largest upload any card takes (a motion file, ui/motion_import.py); each upload also checks
+# its own, smaller limit (a control JSON: ui.control_model.MAX_CONTROL_BYTES). Larger is refused.
+MAX_UPLOAD = "16mb"
 
 
 def load_pipeline(path: str | None = None) -> OmniControlPipeline:

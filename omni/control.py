@@ -201,6 +201,8 @@ def _load(obj: Any) -> tuple[Any, list[str]]:
         return json.loads(obj), []
     except json.JSONDecodeError as err:
         return None, [f"control: malformed JSON at line {err.lineno} column {err.colno}: {err.msg}"]
+    except RecursionError:   # "[[[[..." 50 000 deep: the decoder's recursion, not ours
+        return None, ["control: JSON is nested too deeply"]
 
 
 def _number(v: Any, where: str, errors: list[str]) -> float | None:

@@ -2,8 +2,8 @@
 written atomically, a full disk that fails one run cleanly, no way out of the outputs folder."""
 from __future__ import annotations
 
-import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -141,3 +141,16 @@ def test_user_errors_are_one_log_line_without_traceback(caplog) -> None:
         client.predict("walk", '{"joints": {"nose": [[0, 0, 1, 0]]}}', 6.0, 0, "fast", api_name="/generate")
     lines = [r for r in caplog.records if r.name == "omni.studio" and "joints.nose" in r.getMessage()]
     assert len(lines) == 1 and lines[0].exc_info is None and "\n" not in lines[0].getMessage()
+
+
+def test_control_parsers_survive_fuzzing() -> None:
+    """A bounded run of benchmarks/fuzz_control.py (10,000 cases there): only ValueErrors that
+    name a field, no crash, no hang, bounded memory, for every parser of user control data."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import fuzz_control
+
+    report = fuzz_control.fuzz(400, seed=7)
+    assert len(report["parsers"]) == 7
+    for name, row in report["parsers"].items():
+        assert row["crashes"] == row["hangs"] == row["over_memory"] == row["unnamed_errors"] == 0, (name, row)
+        assert row["value_errors"] > 0, name            # the mutations do reach the checks

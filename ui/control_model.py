@@ -37,6 +37,8 @@ def seconds_to_frames(seconds: Any, field: str = "length_seconds") -> int:
         raise ValueError(f"{field}: {seconds!r} is not a number of seconds") from None
     if not math.isfinite(s):
         raise ValueError(f"{field}: must be finite, got {seconds!r}")
+    if not MIN_FRAMES / FPS - 1 <= s <= MAX_FRAMES / FPS + 1:     # before rounding: 1e308 s is no frame count
+        raise ValueError(f"{field}: {s:g} s is outside {MIN_FRAMES / FPS:g}–{MAX_FRAMES / FPS:g} s")
     frames = int(round(s * FPS))
     if not MIN_FRAMES <= frames <= MAX_FRAMES:
         raise ValueError(f"{field}: {s:g} s is outside {MIN_FRAMES / FPS:g}–{MAX_FRAMES / FPS:g} s")
@@ -73,7 +75,12 @@ def _rows(table: Any) -> list[list[Any]]:
     if isinstance(table, dict) and "data" in table:
         return [list(r) for r in table["data"]]
     if isinstance(table, (list, tuple)):
-        return [list(r) for r in table]
+        rows = []
+        for i, r in enumerate(table, start=1):
+            if not isinstance(r, (list, tuple)):
+                raise ValueError(f"keyframe row {i}: expected a row of cells, got {type(r).__name__}")
+            rows.append(list(r))
+        return rows
     raise ValueError(f"keyframes table: unsupported value of type {type(table).__name__}")
 
 
@@ -104,6 +111,8 @@ def table_to_control(table: Any, length: int, time_unit: str = "frame") -> dict[
             f = _cell_number(row[1], f"{where}, frame", False)
         else:
             f = _cell_number(row[2], f"{where}, seconds", False) * FPS
+        if not math.isfinite(f) or abs(f) > 10 * MAX_FRAMES:
+            raise ValueError(f"{where}, {time_unit}: {row[1 if time_unit == 'frame' else 2]!r} is outside the motion")
         if abs(f - round(f)) > 1e-6 and time_unit == "frame":
             raise ValueError(f"{where}, frame: {row[1]!r} is not a whole frame number")
         frame = int(round(f))
@@ -236,6 +245,8 @@ def parse_sketch(value: Any, length: int) -> tuple[str, dict[str, list[dict[str,
         obj = json.loads(value)
     except json.JSONDecodeError as e:
         raise ValueError(f"sketch: malformed JSON ({e.msg})") from None
+    except RecursionError:
+        raise ValueError("sketch: JSON is nested too deeply") from None
     if not isinstance(obj, dict) or not isinstance(obj.get("joints", {}), dict):
         raise ValueError("sketch: expected an object with a 'joints' mapping")
     if obj.get("version", SKETCH_VERSION) != SKETCH_VERSION:

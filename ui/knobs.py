@@ -95,6 +95,8 @@ KNOB_BY_NAME: dict[str, Knob] = {k.name: k for k in KNOBS}
 def parse_knobs(values: dict[str, Any] | None, preset: str) -> dict[str, float | int]:
     """``{knob name: raw}`` → ``{generate override: value}`` (blank ones dropped)."""
     out: dict[str, float | int] = {}
+    if values is not None and not isinstance(values, dict):
+        raise ValueError(f"knobs: expected a mapping of setting names to values, got {type(values).__name__}")
     for name, raw in (values or {}).items():
         if name not in KNOB_BY_NAME:
             raise ValueError(f"{name}: unknown setting; expected one of {', '.join(KNOB_BY_NAME)}")

@@ -219,6 +219,10 @@ class Run:
                                                   "the server keeps serving, try again")
         finally:
             self.stopped_at = time.monotonic()
+            computing = 0.0 if self.computing_at is None else (self.compute_ended_at or self.stopped_at) - self.computing_at
+            log.info("run %s · %s · preset %s · %.2f s computing · %.2f s waiting for a slot", self.id,
+                     self._state.phase, self.request.preset, computing,
+                     (self.computing_at or self.stopped_at) - started)
             self.stopped.set()
             for fn in self._done_callbacks:
                 try:
