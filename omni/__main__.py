@@ -15,13 +15,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("omni.commands.evaluate", "evaluate a checkpoint: control errors, skating, FID, R-precision"),
     "train-evaluator": ("omni.commands.train_evaluator", "train the text-motion evaluator used for FID / R-precision"),
     "quality": ("omni.commands.quality", "quality report: prompt probes, realism vs real, control without teleports, FID"),
+    "build-bank": ("omni.commands.build_bank", "build the retrieval bank (real clips + caption embeddings) beside a model"),
     "convert-official": ("omni.commands.convert_official", "convert a released OmniControl .pt checkpoint to our format"),
     "validate-control": ("omni.commands.validate_control", "check a control JSON file and print its errors"),
     "import-motion": ("omni.commands.import_motion", "import a BVH / joints / features file as the 22 joints, with a report"),
     "use-motion": ("omni.commands.use_motion", "use a motion as control (follow / inbetween / edit), optionally generate"),
-}
     "generate-long": ("omni.commands.generate_long", "a JSON timeline of prompts -> one motion of up to 60 s"),
     "generate-scene": ("omni.commands.generate_scene", "a motion in a scene mesh (a scene preset, or mesh + prompt)"),
+}
 
 
 def main(argv: list[str] | None = None) -> int:
