@@ -168,7 +168,7 @@ def real_reference(data: Path, refs: dict[str, tuple[str, list[Clip]]], feature_
     out, examples = {}, {}
     for lab, (split, clips) in refs.items():
         probe = PROBES[lab]
-        passed, realism, lengths = [], [], []
+        passed, realism, lengths, typical = [], [], [], []
         adv = {name: [] for name in ADVERSARIES}
         for i, c in enumerate(clips):
             j = load_joints(data, c.clip_id)
@@ -176,11 +176,13 @@ def real_reference(data: Path, refs: dict[str, tuple[str, list[Clip]]], feature_
             passed.append(probe.check(probe_features(j)).passed)
             if len(j) >= 4:
                 realism.append(realism_metrics(j))
+                if passed[-1]:
+                    typical.append((realism[-1]["accel_m_s2"], c.clip_id))
             if i < ADVERSARY_CLIPS:
                 for name, motion in adversarial_motions(j, feature_norm, seed=seed + i).items():
                     adv[name].append(probe.check(probe_features(motion)).passed)
-            if i == 0:
-                examples[lab] = j
+        if typical:  # the filmstrip shows a typical clip: median acceleration among those that pass
+            examples[lab] = load_joints(data, sorted(typical)[len(typical) // 2][1])
         out[lab] = {
             "split": split, "num_clips": len(clips), "real_pass_rate": float(np.mean(passed)),
             "adversary_pass_rate": {k: float(np.mean(v)) if v else None for k, v in adv.items()},
@@ -329,7 +331,7 @@ def control_quality(gen: Generator, data: Path, clips: Sequence[Clip], cfg: Qual
             samples.append({"clip": clip.clip_id, "text": text,
                             "joint": "six joints" if setting == "inbetween" else sk.JOINT_NAMES[joint],
                             "num_keyframes": int(res.target_mask.any(-1).sum()), **gen_rows[-1]})
-            if k == 0:
+            if k == si % cfg.control_samples:   # each setting's example on another joint
                 examples.append({"setting": setting, "text": text, "joint": samples[-1]["joint"], "joints": g,
                                  "real": real, "target": res.target, "mask": res.target_mask})
             if bar is not None:
@@ -432,16 +434,21 @@ def _summary(probes: dict[str, Any], realism: dict[str, Any], records: list[dict
         g, r = v["generated"], v["real"]
         if r and g.get("accel_m_s2") is not None and r.get("accel_m_s2"):
             ratios.append(g["accel_m_s2"] / r["accel_m_s2"])
+    label_mean = lambda kind, key: _mean([v[kind] for v in realism.values() if v[kind]], [key])[key]  # noqa: E731
     out: dict[str, Any] = {
         "prompt_pass_rate": float(np.mean([r["passed"] for r in records])) if records else None,
         "prompt_pass_rate_label_mean": float(np.mean(rates)) if rates else None,
         "prompt_pass_rate_worst_label": min(((p["generated_pass_rate"], lab) for lab, p in probes.items()
                                              if p["generated_pass_rate"] is not None), default=None),
         "real_pass_rate_label_mean": float(np.mean(reals)) if reals else None,
-        "labels_within_1_3x_real_accel": int(sum(r <= 1.3 for r in ratios)),
+        # within 1.3x either way: a motion that barely moves is as far from real as one that jitters
+        "labels_within_1_3x_real_accel": int(sum(1 / 1.3 <= r <= 1.3 for r in ratios)),
+        "labels_compared": len(ratios),
         "accel_ratio_median": float(np.median(ratios)) if ratios else None,
-        "skating_generated": _mean([r["realism"] for r in records], ["skating"])["skating"],
+        "skating_generated": label_mean("generated", "skating"),
+        "skating_real": label_mean("real", "skating"),
         "bone_cv_pct_generated_max": max((r["realism"]["bone_cv_pct"] for r in records), default=None),
+        "bone_cv_pct_real_max": max((v["real"]["bone_cv_pct"] for v in realism.values() if v["real"]), default=None),
     }
     if control:
         gens = [c["generated"] for c in control.values()]

@@ -69,11 +69,12 @@ def to_markdown(result: dict[str, Any], png: str | None = "quality.png") -> str:
     rows = [["prompt probes passed (all user-prompt samples)", _pct(s["prompt_pass_rate"]),
              f"real clips: {_pct(s['real_pass_rate_label_mean'])} (label mean)"],
             ["worst label", f"{worst[1]}: {_pct(worst[0])}" if worst else "–", ""],
-            ["labels within 1.3× the real acceleration",
-             f"{s['labels_within_1_3x_real_accel']} of {len(result['realism'])}",
-             f"median ratio {_num(s['accel_ratio_median'])}×"],
-            ["foot skating (user-prompt samples)", _num(s["skating_generated"]), ""],
-            ["largest bone-length CV of any sample", f"{_num(s['bone_cv_pct_generated_max'])} %", ""]]
+            ["labels whose mean acceleration is within 1.3× of real (either way)",
+             f"{s['labels_within_1_3x_real_accel']} of {s.get('labels_compared', len(result['realism']))}",
+             f"median ratio generated / real {_num(s['accel_ratio_median'])}×"],
+            ["foot skating (label mean)", _num(s["skating_generated"]), f"real: {_num(s.get('skating_real'))}"],
+            ["largest bone-length CV of any sample", f"{_num(s['bone_cv_pct_generated_max'])} %",
+             f"real: {_num(s.get('bone_cv_pct_real_max'))} %"]]
     if "control_error_mean_cm" in s:
         rows += [["control: keyframe error (mean over settings)", f"{_num(s['control_error_mean_cm'])} cm", ""],
                  ["control: keyframes whose second difference spikes", _num(s["control_keyframe_spike_share"],
@@ -154,7 +155,10 @@ def to_markdown(result: dict[str, Any], png: str | None = "quality.png") -> str:
                   ""]
     if png:
         lines += ["## Figure", "", f"![controlled trajectories and filmstrips]({png})", "",
-                  "Top: controlled joints (line: generated, grey: the real clip, dots: targets) — a teleport is a "
-                  "one-frame needle at a dot. Bottom: stick figures of generated (blue) and real (grey) motion of "
-                  "the same label, evenly spaced in time.", ""]
+                  "Top: one control example per column — the controlled joint's path from above (purple: "
+                  "generated, dashed: the real clip the control was cut from, dots: targets), and below it the "
+                  "offset from the target around the keyframe with the largest second difference, per constrained "
+                  "axis (a teleport is a V that touches zero only at the key). Bottom: stick figures of a generated "
+                  "sample (blue, its user prompt above) and of a typical real clip (grey) of the same label, evenly "
+                  "spaced in time and re-centred on the pelvis.", ""]
     return "\n".join(lines) + "\n"
