@@ -94,8 +94,6 @@ def test_generate_endpoint_with_preset(client) -> None:
 
 
 def test_generate_text_only_and_bad_input(client) -> None:
-    from gradio_client.exceptions import AppError
-
     glb, _, metrics = client.predict("a person walks", "", 1.2, 0, "fast", api_name="/generate")
     glb_check(glb, 24)
     assert json.loads(metrics)["keyframe_errors"] == [[]]
@@ -108,7 +106,8 @@ def test_generate_text_only_and_bad_input(client) -> None:
         ("", 6.0, -3, "fast"): "seed",
     }
     for (control, seconds, seed, preset), field in cases.items():
-        with pytest.raises(AppError) as info:
+        # refused before it queues (gradio_client ValidationError; both are ValueErrors)
+        with pytest.raises(ValueError) as info:
             client.predict("a person walks", control, seconds, seed, preset, api_name="/generate")
         assert field in str(info.value), (field, str(info.value))
         assert "Traceback" not in str(info.value) and "/work" not in str(info.value)
@@ -134,15 +133,13 @@ def test_validate_control_endpoint(client, control: str, field: str) -> None:
 
 def test_validate_control_with_length_matches_generate(client) -> None:
     """Defect 10: a keyframe at frame 150 passes on its own, fails for a 6 s motion — as /generate does."""
-    from gradio_client.exceptions import AppError
-
     control = '{"joints": {"pelvis": [[150, 0, 0.9, 1.0]]}}'
     alone = json.loads(client.predict(control, api_name="/validate_control"))
     assert alone == {"ok": True, "errors": [], "keyframes": 1, "length_frames": None}
     at6 = json.loads(client.predict(control, 6.0, api_name="/validate_control"))
     assert at6["ok"] is False and at6["length_frames"] == 120
     assert any("joints.pelvis[0].frame" in e and "150" in e for e in at6["errors"])
-    with pytest.raises(AppError, match=r"joints\.pelvis\[0\]\.frame"):
+    with pytest.raises(ValueError, match=r"joints\.pelvis\[0\]\.frame"):
         client.predict("walk", control, 6.0, 0, "fast", api_name="/generate")
     at9 = json.loads(client.predict(control, 9.0, api_name="/validate_control"))
     assert at9 == {"ok": True, "errors": [], "keyframes": 1, "length_frames": 180}
@@ -168,6 +165,39 @@ def test_foot_cleanup_is_on_by_default_and_can_be_turned_off(client) -> None:
                                                            foot_cleanup=flag).generate_kwargs()).joints
             for flag in (True, False)]
     assert np.abs(runs[0] - runs[1]).max() > 1e-3
+
+
+def test_one_client_cannot_fill_the_queue() -> None:
+    """Issue 11: a session may have MAX_QUEUED_PER_SESSION jobs queued or running; more are refused
+    before they queue, and other sessions are not affected."""
+    import time
+
+    from gradio_client import Client
+    from gradio_client.exceptions import ValidationError
+    from gradio_client.utils import Status
+
+    from ui.studio import MAX_QUEUED_PER_SESSION
+
+    _, url = studio()
+    flood, other = Client(url, verbose=False), Client(url, verbose=False)
+    control, seconds = preset_control("lift_box")          # paper on the test studio: seconds per job
+    jobs = []
+    for i in range(MAX_QUEUED_PER_SESSION):
+        job = flood.submit("walk", control, seconds, i, "paper", api_name="/generate")
+        end = time.monotonic() + 30
+        while job.status().code not in (Status.IN_QUEUE, Status.PROCESSING, Status.ITERATING) \
+                and time.monotonic() < end:
+            time.sleep(0.02)
+        jobs.append(job)
+    try:
+        with pytest.raises(ValidationError, match=f"already has {MAX_QUEUED_PER_SESSION} jobs"):
+            flood.predict("walk", "", 2.0, 9, "fast", api_name="/generate")
+        fine = other.submit("walk", "", 1.2, 0, "fast", api_name="/generate")
+        assert fine.status().code != Status.FINISHED or fine.result()   # accepted (it waits its turn)
+    finally:
+        for job in jobs:
+            job.cancel()
+        fine.cancel()
 
 
 def test_progress_streams_during_run(client) -> None:

@@ -130,14 +130,13 @@ def test_file_routes_serve_nothing_outside_the_outputs(tmp_path: Path) -> None:
 
 def test_user_errors_are_one_log_line_without_traceback(caplog) -> None:
     from gradio_client import Client
-    from gradio_client.exceptions import AppError
 
     from test_app import studio
 
     _, url = studio()
     client = Client(url, verbose=False)
     caplog.set_level("WARNING", logger="omni.studio")
-    with pytest.raises(AppError):
+    with pytest.raises(ValueError, match="joints.nose"):
         client.predict("walk", '{"joints": {"nose": [[0, 0, 1, 0]]}}', 6.0, 0, "fast", api_name="/generate")
     lines = [r for r in caplog.records if r.name == "omni.studio" and "joints.nose" in r.getMessage()]
     assert len(lines) == 1 and lines[0].exc_info is None and "\n" not in lines[0].getMessage()

@@ -40,6 +40,7 @@ STATIC = Path(__file__).resolve().parents[1] / "static"
 CONCURRENCY_ID = "omni-generate"
 DEFAULT_SECONDS = 6.0
 CACHE_CLEANUP = (3600, 24 * 3600)   # gradio's copies of served files: checked hourly, kept a day
+MAX_QUEUED_PER_SESSION = 4          # /generate jobs one client session may have queued or running
 
 
 def launch_options() -> dict[str, Any]:
@@ -185,7 +186,7 @@ def build_studio(pipeline: Any, model_note: str = "", concurrency_limit: int | N
         hist_mod.listen(history, [shown, *result.outputs], settings_outputs)
         _wire_prompt(pc, editor, settings_outputs)
         _wire_run(demo, engine, pc, editor, run_cell, result, history, shown, fresh, limit)
-        _wire_api(engine, limit)
+        _wire_api(demo, engine, limit)
     demo.queue(max_size=int(os.environ.get("OMNI_QUEUE_SIZE", "32")), default_concurrency_limit=limit)
     return demo
 
@@ -260,7 +261,21 @@ def _wire_run(demo: gr.Blocks, engine: Engine, pc: PromptCell, editor: Editor, r
     demo.unload(on_unload)
 
 
-def _wire_api(engine: Engine, limit: int) -> None:
+def queued_jobs(demo: gr.Blocks, session: str) -> int:
+    """Events of ``session`` waiting in or running from gradio's queue (0 if gradio hides them)."""
+    queue = getattr(demo, "_queue", None)
+    return len(getattr(queue, "pending_event_ids_session", {}).get(session, ()))
+
+
+def _field_of(message: str, params: Sequence[str]) -> str:
+    """The API parameter a validation message is about (its leading ``field:``)."""
+    head = message.split(":", 1)[0].strip().split(".")[0].split("[")[0]
+    if head in params:
+        return head
+    return "control" if head in ("joints", "control", "constraints", "length") else params[0]
+
+
+def _wire_api(demo: gr.Blocks, engine: Engine, limit: int) -> None:
     with gr.Column(visible=False):
         a_prompt = gr.Textbox(label="prompt")
         a_control = gr.Textbox(label="control")
@@ -285,8 +300,31 @@ def _wire_api(engine: Engine, limit: int) -> None:
         async for out in api_generate(engine, session, make, progress):
             yield out
 
+    params = ["prompt", "control", "length_seconds", "seed", "preset", *(["foot_cleanup"] if extra else [])]
+
+    def admit(prompt: str, control: str, length_seconds: float, seed: int, preset: str, foot_cleanup: bool = True,
+              request: gr.Request = None) -> list[dict]:
+        """Before a job joins the queue: the session's queue share, then the request itself, so a bad
+        request or a flood from one client never waits in (or fills) the queue."""
+        session = session_of(request)
+        message = None
+        if queued_jobs(demo, session) >= MAX_QUEUED_PER_SESSION:
+            message = (f"this session already has {MAX_QUEUED_PER_SESSION} jobs queued or running; "
+                       "wait for one to finish")
+        else:
+            try:
+                make_request(prompt, control, length_seconds, seed, preset, steps=engine.steps,
+                             foot_cleanup=foot_cleanup if engine.supports_foot_cleanup else None)
+            except ValueError as e:
+                message = str(e)
+        if message is None:
+            return [gr.validate(True, "")] * len(params)
+        note_user_error("api /generate (refused before queueing)", session, message)
+        bad = _field_of(message, params)
+        return [gr.validate(p != bad, message if p == bad else "") for p in params]
+
     a_button.click(generate, [a_prompt, a_control, a_length, a_seed, a_preset, *extra], [a_glb, a_bvh, a_metrics],
-                   api_name="generate", concurrency_limit=limit, concurrency_id=CONCURRENCY_ID)
+                   api_name="generate", concurrency_limit=limit, concurrency_id=CONCURRENCY_ID, validator=admit)
 
     def validate_control(control: str, length_seconds: float | None = None) -> str:
         """Validate a control JSON: {"ok", "errors", "keyframes", "length_frames"} as a JSON string.
