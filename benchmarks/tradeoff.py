@@ -7,7 +7,7 @@
     .venv/bin/python benchmarks/tradeoff.py ... --device cuda       # unchanged on a GPU
 
 One sweep per knob, each varying one thing around the ``default`` preset (DDPM 50 steps,
-L-BFGS guidance K_e 5 / K_l 50 / T_s 2, tol 5 mm): the number of denoising steps, K_e, K_l,
+L-BFGS guidance K_e 5 / K_l 100 / T_s 2, tol 5 mm, spike-free): the number of denoising steps, K_e, K_l,
 T_s (respaced indices) and the update rule (official = the paper preset's guidance, paper = the
 rule as written in the paper, adam, lbfgs = ours). Accuracy is measured like Fig. 6 (pelvis,
 dense control: ``--joint pelvis --density 100`` by default) through the evaluation harness;
@@ -45,7 +45,7 @@ SWEEPS: dict[str, tuple[str, list[Any]]] = {
     "T_s": ("guidance_late_threshold", [1, 2, 5, 10]),
     "rule": ("rule", list(RULES)),
 }
-QUICK_VALUES = {"steps": [10, 50], "K_e": [1, 5], "K_l": [10, 50], "T_s": [1, 5], "rule": ["official", "lbfgs"]}
+QUICK_VALUES = {"steps": [10, 50], "K_e": [1, 5], "K_l": [10, 100], "T_s": [1, 5], "rule": ["official", "lbfgs"]}
 HEADERS = ("Sweep", "Value", "s / 196-frame sample", "Avg. err (m) ↓", "Traj. err ↓", "Loc. err ↓", "Skate ↓",
            "s / sample (batched)", "N")
 
@@ -135,7 +135,7 @@ def to_markdown(out: dict[str, Any], png: str | None) -> str:
     lines = ["# Time / accuracy trade-off (paper Fig. 6) on our test split", "", *markdown_table(HEADERS, rows), "",
              f"Checkpoint {out['checkpoint']}; accuracy on {out['joint']} at density {out['density']} "
              f"({out['num_samples']} test samples, seed {out['seed']}); each sweep varies one knob of the default "
-             "preset (DDPM 50 steps, L-BFGS K_e 5 / K_l 50 / T_s 2, tol 5 mm). 'official' = the paper preset's "
+             "preset (DDPM 50 steps, L-BFGS K_e 5 / K_l 100 / T_s 2, tol 5 mm, spike-free). 'official' = the paper preset's "
              "guidance (official rule, K 10/500, T_s 10) at 50 steps; 'paper' = the rule as the paper writes it. "
              "s / 196-frame sample: one sample, batch 1, median of the repeats; s / sample (batched): the "
              f"evaluation's batches. {out['seconds']:.0f} s in all.", describe_machine(out["machine"])]
