@@ -59,8 +59,10 @@ def model_note(pipeline: Any) -> str:
 def create_app(pipeline: Any, **kwargs: Any) -> gr.Blocks:
     """The studio bound to ``pipeline`` (kwargs go to ``ui.studio.build_studio``, e.g. ``steps``)."""
     from ui.motion_import import MotionImportCard   # the shipped cards (fresh instances per studio)
+    from ui.scene_card import SceneCard
+    from ui.timeline import TimelineCard
 
-    kwargs.setdefault("cards", [MotionImportCard()])
+    kwargs.setdefault("cards", [MotionImportCard(), SceneCard(), TimelineCard()])
     return build_studio(pipeline, model_note=model_note(pipeline), **kwargs)
 
 

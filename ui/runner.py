@@ -179,9 +179,10 @@ def export_result(result: Any, request: RunRequest, store: OutputStore, seconds:
     errors = _jsonable(list(result.keyframe_errors))
     settings = _jsonable(_public_settings(dict(result.settings)))
     n = joints.shape[0]
+    scene = getattr(result, "scene", None)   # a scene mesh shown with the motion (ui.scene_card, ui.timeline)
     with store.new_run() as (staging, final):
         for i in range(n):
-            write_glb(staging / f"motion_{i + 1}.glb", joints[i], target, mask, fps=result.fps)
+            write_glb(staging / f"motion_{i + 1}.glb", joints[i], target, mask, fps=result.fps, scene=scene)
             write_bvh(staging / f"motion_{i + 1}.bvh", joints[i], fps=result.fps)
         write_npy(staging / "joints.npy", joints)
         control = {"joints": {}} if request.control is None else request.control

@@ -1,0 +1,110 @@
+"""Headless chromium on the timeline and scene cards (as tests/test_browser.py: Debian chromium,
+Playwright, no browser download; with ``CI=true`` a missing chromium fails instead of skipping).
+
+* timeline editor: add a segment, select and move it, resize it, see the timeline figure and
+  status follow, generate the whole timeline with streamed window progress, get the 3D result;
+* scene upload: an OBJ built here is shown (info, 3D preview, top view); clicking the top view
+  gives a surface point; a file that is not a mesh is refused with its name, and the page keeps
+  working.
+"""
+from __future__ import annotations
+
+import pytest
+import trimesh
+
+from test_browser import ARGS, CHROMIUM, open_page  # noqa: F401  (skip marker / CI rule come with it)
+
+pytestmark = pytest.mark.skipif(not CHROMIUM.exists(), reason="chromium not installed: apt-get install -y chromium")
+
+
+@pytest.fixture(scope="module")
+def page():
+    import os
+
+    os.environ.setdefault("PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD", "1")
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with sync_api.sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+        pg = open_page(b)
+        yield pg
+        pg.context.close()
+        b.close()
+
+
+def _cell_texts(pg, selector: str) -> list[str]:
+    return [t.strip() for t in pg.locator(selector).inner_text().splitlines() if t.strip()]
+
+
+def test_timeline_editor_add_reorder_resize_and_generate(page) -> None:
+    from playwright.sync_api import expect
+
+    pg = page
+    card = pg.locator("#omni-timeline-table")
+    card.scroll_into_view_if_needed()
+    status = pg.locator("#omni-timeline-status")
+    pg.locator("#omni-timeline-add").click()
+    expect(card).to_contain_text("a person stands still", timeout=10_000)
+    expect(status).to_contain_text("4 segment(s), 25 s", timeout=10_000)
+    # the new (selected) last segment moves up one place
+    expect(pg.locator("#omni-timeline-selected input[type=number]")).to_have_value("4", timeout=5_000)
+    pg.locator("#omni-timeline-up").click()
+    expect(pg.locator("#omni-timeline-selected input[type=number]")).to_have_value("3", timeout=5_000)
+    texts = _cell_texts(pg, "#omni-timeline-table")
+    assert texts.index("a person stands still") < texts.index("a person is walking and turns to their left")
+    # resize: edit the seconds cell of the first segment
+    first_seconds = card.locator(".body-cell[data-row='0']").nth(1)   # gradio's virtual rows
+    first_seconds.dblclick()
+    pg.keyboard.press("Control+A")
+    pg.keyboard.type("2")
+    pg.keyboard.press("Enter")
+    expect(status).to_contain_text("4 segment(s), 19 s", timeout=10_000)
+    # remove two segments to keep the run short, then generate the whole timeline
+    for _ in range(2):
+        pg.locator("#omni-timeline-remove").click()
+        pg.wait_for_timeout(500)
+    expect(status).to_contain_text("2 segment(s)", timeout=10_000)
+    assert pg.locator("#omni-timeline-figure .js-plotly-plot").count() == 1
+    pg.locator("#omni-timeline-run").click()
+    progress = pg.locator("#omni-timeline-progress")
+    expect(progress).to_contain_text("done", timeout=120_000)
+    expect(pg.locator("#omni-timeline-report")).to_contain_text("acceleration", timeout=10_000)
+    expect(pg.locator("#omni-timeline-model canvas")).to_have_count(1, timeout=20_000)
+    assert not pg.errors, pg.errors
+
+
+def test_scene_upload_top_view_and_bad_file(page, tmp_path) -> None:
+    from playwright.sync_api import expect
+
+    pg = page
+    crate = trimesh.creation.box(extents=(0.8, 0.5, 0.6))
+    crate.apply_translation((0.6, 0.25, 1.5))
+    path = tmp_path / "crate.obj"
+    crate.export(path)
+    pg.locator("#omni-scene-upload").scroll_into_view_if_needed()
+    upload = pg.locator("#omni-scene-upload input[type=file]")
+    upload.set_input_files(str(path))
+    info = pg.locator("#omni-scene-info")
+    expect(info).to_contain_text("crate.obj", timeout=20_000)
+    expect(info).to_contain_text("12 triangles")
+    expect(pg.locator("#omni-scene-preview canvas")).to_have_count(1, timeout=20_000)
+    top = pg.locator("#omni-scene-top img")
+    expect(top).to_be_visible(timeout=10_000)
+    box = top.bounding_box()
+    top.click(position={"x": box["width"] / 2, "y": box["height"] / 2})
+    point = pg.locator("#omni-scene-point textarea, #omni-scene-point input").first
+    expect(point).not_to_have_value("", timeout=10_000)
+    x, z = (float(v) for v in point.input_value().split(","))
+    assert -1.0 < x < 2.0 and 0.0 < z < 3.0
+    bad = tmp_path / "notes.obj"
+    bad.write_text("these are notes, not a mesh\n")
+    pg.locator("#omni-scene-upload button[aria-label='Clear']").first.click()   # the file box takes a new file
+    upload.set_input_files(str(bad))
+    expect(info).to_contain_text("notes.obj: contains no triangle mesh", timeout=20_000)
+    assert "/tmp" not in info.inner_text()
+    # the card still works: an example scene opens after the error
+    box = pg.locator("#omni-scene-example input").first
+    box.click()
+    box.press_sequentially("stairs")
+    box.press("Enter")
+    expect(info).to_contain_text("stairs.glb", timeout=20_000)
+    assert not pg.errors, pg.errors

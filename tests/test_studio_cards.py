@@ -1,0 +1,87 @@
+"""The timeline and scene cards of the studio: their pure helpers, and their API endpoints
+(``/generate_long``, ``/validate_timeline``, ``/scene_generate``) through gradio_client on the
+shared random-init studio of tests/test_app.py."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pygltflib
+import pytest
+
+from test_app import client  # noqa: F401  (the module-scoped gradio_client fixture)
+from ui.scene_card import pixel_to_point, top_view
+from ui.timeline import place_editor_keyframes, segments_from_table, timeline_text
+
+
+def test_segments_table_and_placing_editor_keyframes():
+    table = [["walk forward", 4], ["", None], ["wave", "2.5"]]
+    assert segments_from_table(table) == [{"prompt": "walk forward", "seconds": 4.0}, {"prompt": "wave", "seconds": 2.5}]
+    with pytest.raises(ValueError, match="segment 2: seconds 'long'"):
+        segments_from_table([["a", 3], ["b", "long"]])
+    with pytest.raises(ValueError, match="add at least one segment"):
+        segments_from_table([["", None]])
+    editor = {"length": 60, "joints": {"pelvis": [{"frame": 10, "x": 0.5, "z": 1.0}, [50, 0.0, 0.9, 2.0]]}}
+    text = place_editor_keyframes('{"joints": {"pelvis": [[20, 0, 0.9, 0.5]]}}', editor, 80)
+    placed = json.loads(text)["joints"]["pelvis"]
+    assert [k[0] if isinstance(k, list) else k["frame"] for k in placed] == [20, 90, 130]
+    with pytest.raises(ValueError, match="global frame 90 already has a keyframe"):
+        place_editor_keyframes(text, editor, 80)
+    tl = json.loads(timeline_text(table, text, 1.5))
+    assert tl["overlap_seconds"] == 1.5 and len(tl["segments"]) == 2 and len(tl["joints"]["pelvis"]) == 3
+    with pytest.raises(ValueError, match="keyframes & constraints: unknown field"):
+        timeline_text(table, '{"segments": []}')
+
+
+def test_top_view_maps_pixels_to_metres():
+    from omni.scene_library import room
+
+    scene = room()
+    img, meta = top_view(scene)
+    assert img.ndim == 3 and img.shape[2] == 3 and img.dtype == np.uint8
+    # the pixel under the chair's seat centre maps back to it, and is drawn as a surface
+    col, row = (1.0 - meta["x0"]) / meta["res"], (meta["z1"] - 1.2) / meta["res"]
+    x, z = pixel_to_point(meta, col, row)
+    assert (x, z) == pytest.approx((1.0, 1.2), abs=0.01)
+    assert img[int(row), int(col)].sum() > 3 * 60          # lit: a surface at seat height
+
+
+def test_generate_long_endpoint(client):  # noqa: F811
+    tl = {"segments": [{"prompt": "a person walks", "seconds": 2}, {"prompt": "a person waves", "seconds": 2}],
+          "joints": {"pelvis": [{"time": 3.5, "x": 0.3, "z": 1.0}]}}
+    glb, bvh, report = client.predict(json.dumps(tl), 0, "fast", api_name="/generate_long")
+    rep = json.loads(report)
+    assert rep["status"] == "done" and rep["length_frames"] == 80
+    assert rep["settings"]["seams"]["joins"] and len(rep["settings"]["windows"]) == 2
+    assert rep["metrics"][0]["num_keyframes"] == 1
+    gl = pygltflib.GLTF2().load(glb)
+    assert gl.accessors[gl.animations[0].samplers[0].input].count == 80
+    assert open(bvh).read().startswith("HIERARCHY")
+    ok = json.loads(client.predict(json.dumps(tl), api_name="/validate_timeline"))
+    assert ok == {"ok": True, "errors": [], "seconds": 4.0}
+    bad = json.loads(client.predict(json.dumps({"segments": [{"prompt": "x" * 10_000, "seconds": 70}]}),
+                                    api_name="/validate_timeline"))
+    assert not bad["ok"] and bad["errors"][0].startswith("segments[0].prompt: 10000 characters")
+    with pytest.raises(Exception, match="more than the 60 s limit"):
+        client.predict(json.dumps({"segments": [{"prompt": "a", "seconds": 40}, {"prompt": "b", "seconds": 30}]}),
+                       0, "fast", api_name="/generate_long")
+
+
+def test_scene_generate_endpoint(client, tmp_path):  # noqa: F811
+    control = {"joints": {"pelvis": [[40, 1.0, 0.58, 1.2]]},
+               "constraints": [{"type": "no_penetration", "joints": "all", "radius": 0.02}]}
+    glb, report = client.predict(None, "room", "a person walks to the chair", json.dumps(control), 3.0, 1, "fast",
+                                 api_name="/scene_generate")
+    rep = json.loads(report)
+    assert rep["settings"]["scene"]["name"] == "room" and "frames_penetrating" in rep["settings"]["penetration"]
+    assert rep["settings"]["constraint_report"][0][0]["type"] == "no_penetration"
+    names = {n.name for n in pygltflib.GLTF2().load(glb).nodes}
+    assert {"scene_chair_seat", "scene_walls", "pelvis"} <= names
+    bad = tmp_path / "notes.obj"
+    bad.write_text("not a mesh at all")
+    from gradio_client import handle_file
+
+    with pytest.raises(Exception, match="notes.obj: contains no triangle mesh"):
+        client.predict(handle_file(str(bad)), "", "walk", "", 3.0, 1, "fast", api_name="/scene_generate")
+    with pytest.raises(Exception, match="no_penetration needs a scene|choose an example"):
+        client.predict(None, "", "walk", json.dumps(control), 3.0, 1, "fast", api_name="/scene_generate")
