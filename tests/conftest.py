@@ -29,3 +29,13 @@ def reference_dir(shared_dir: Path) -> Path:
 @pytest.fixture(scope="session")
 def mocap_dir(shared_dir: Path) -> Path:
     return shared_dir / "mocap"
+
+
+@pytest.fixture(scope="session")
+def tiny_data(tmp_path_factory, mocap_dir: Path) -> Path:
+    """A real 6-take dataset (12 clips with mirrors) built once by omni.data from shared/mocap."""
+    from omni.data.build import build_dataset
+
+    out = tmp_path_factory.mktemp("data") / "tiny"
+    build_dataset(mocap_dir, out, workers=1, limit=6, progress=False)
+    return out

@@ -13,15 +13,6 @@ torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="module")
-def tiny_data(tmp_path_factory, mocap_dir: Path) -> Path:
-    from omni.data.build import build_dataset
-
-    out = tmp_path_factory.mktemp("data") / "tiny"
-    build_dataset(mocap_dir, out, workers=1, limit=6, progress=False)
-    return out
-
-
-@pytest.fixture(scope="module")
 def pipe_and_bank(tiny_data: Path, tmp_path_factory):
     from omni.motion.normalization import FeatureNorm
     from omni.pipeline import OmniControlPipeline

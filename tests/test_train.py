@@ -17,16 +17,6 @@ from omni.train import TrainConfig, Trainer, masked_l2, train
 torch.set_num_threads(1)
 
 
-@pytest.fixture(scope="session")
-def tiny_data(tmp_path_factory, mocap_dir: Path) -> Path:
-    """A real 6-take dataset (12 clips with mirrors) built by omni.data from shared/mocap."""
-    from omni.data.build import build_dataset
-
-    out = tmp_path_factory.mktemp("data") / "tiny"
-    build_dataset(mocap_dir, out, workers=1, limit=6, progress=False)
-    return out
-
-
 def _cfg(data: Path, out: Path, **kw) -> TrainConfig:
     base = dict(data=data, out=out, model="tiny", steps=4, batch_size=2, lr=1e-3, val_every=1000,
                 save_every=1000, seed=3, progress=False)
