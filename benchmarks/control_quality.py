@@ -34,9 +34,10 @@ SCENARIOS = {
     "wave_right_hand": None,
 }
 SETTINGS: dict[str, dict] = {
-    # The previous default: L-BFGS on the keyframe error alone.
-    "keyframes_only": {"preset": "default", "guidance_smooth_frames": 0.0, "guidance_bone_weight": 0.0,
-                       "guidance_despike_frames": 0.0, "guidance_iters_late": 50},
+    # The previous default: from noise, L-BFGS on the keyframe error alone, no polish.
+    "keyframes_only": {"preset": "default", "init": "noise", "guidance_smooth_frames": 0.0,
+                       "guidance_bone_weight": 0.0, "guidance_despike_frames": 0.0, "guidance_iters_late": 50,
+                       "guidance_polish_iters": 0},
     # Variants behind the choice of the default (smooth correction width, rigid-bone weight).
     "smooth4": {"preset": "default", "guidance_smooth_frames": 4.0, "guidance_bone_weight": 0.0},
     "smooth8": {"preset": "default", "guidance_smooth_frames": 8.0, "guidance_bone_weight": 0.0},

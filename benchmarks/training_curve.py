@@ -86,7 +86,9 @@ def main() -> None:
     rows = []
     for folder in folders:
         pipe = OmniControlPipeline.from_pretrained(folder)
-        steps = int(pipe.meta.get("trained_steps", 0)) + (args.base_steps if "init_from" in pipe.meta else 0)
+        steps = int(pipe.meta.get("trained_steps", 0))
+        if "init_from" in pipe.meta and "base_trained_steps" not in pipe.meta:  # a run's snapshot
+            steps += args.base_steps
         row = {"checkpoint": folder, "steps": steps,
                "x0_mse": denoising_mse(pipe, args.data), **prompt_quality(pipe)}
         rows.append(row)

@@ -74,6 +74,15 @@ def main() -> None:
     tmp.mkdir(parents=True)
     for name in KEEP:
         shutil.copy2(args.run / name, tmp / name)
+    # The run's meta says init_from=<the old default folder>, which this release replaces: record
+    # the lineage in words and the total step count instead.
+    config = json.loads((tmp / "config.json").read_text())
+    fine = int(config.get("meta", {}).get("trained_steps", 0))
+    config["meta"] = {**{k: v for k, v in config.get("meta", {}).items() if k != "init_from"},
+                      "trained_steps": args.base_steps + fine, "fine_tuned_steps": fine,
+                      "base_trained_steps": args.base_steps,
+                      "fine_tuned_from": f"the previous default model ({args.base_steps} steps)"}
+    (tmp / "config.json").write_text(json.dumps(config, indent=2))
     training = ck.training or {}
     (tmp / "training.json").write_text(json.dumps(training, indent=2))
     bank = RetrievalBank.build(args.data, shared_text_encoder(ck.text_encoder_name), ck.feature_norm)
