@@ -382,11 +382,16 @@ def main() -> int:
     ap.add_argument("--job-timeout", type=float, default=400.0)
     ap.add_argument("--out", type=Path, default=RESULTS / "load.json")
     args = ap.parse_args()
+    load_before = os.getloadavg()
     rows = [bench(c, args.users, args.jobs_per_user, args.time_limit, args.job_timeout) for c in args.concurrency]
     print_table(rows)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"command": "python benchmarks/load.py " + " ".join(sys.argv[1:]),
-                                    "machine": f"{os.cpu_count()} CPU cores", "runs": rows}, indent=1))
+                                    "machine": f"{os.cpu_count()} CPU cores",
+                                    # other work on the machine while it ran (1-minute load average)
+                                    "load_average_before": round(load_before[0], 2),
+                                    "load_average_after": round(os.getloadavg()[0], 2),
+                                    "model": "omni/weights/default (shipped)", "runs": rows}, indent=1))
     print(f"wrote {args.out}")
     return 0 if all(r["lost"] == 0 for r in rows) else 1
 

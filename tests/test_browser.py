@@ -253,11 +253,17 @@ def test_3_every_variation_renders(page) -> None:
     set_number(pg, "omni-variations", 1)
 
 
-def test_4_phone_layout_fits_and_is_tappable(browser, tmp_path) -> None:
+def test_4_phone_layout_fits_and_is_tappable(browser) -> None:
     from playwright.sync_api import expect
 
     pg = open_page(browser, PHONE, has_touch=True, is_mobile=True)
     try:
+        # (defect 8, on this fresh session) nothing picked yet: a toast only, no "Error" on the status line
+        pg.locator("#omni-history-reload").tap()
+        expect(pg.locator(".toast-body, [data-testid=toast-body]").first).to_contain_text("Pick a run", timeout=10_000)
+        pg.locator("#omni-clear-keys").tap()
+        expect(pg.locator("#omni-control-status")).to_contain_text("cleared", timeout=10_000)
+        assert "Error" not in pg.locator("#omni-control-status").inner_text()
         pg.locator("#preset-kick_point").tap()
         expect(pg.locator("#omni-control-status")).to_contain_text("keyframe", timeout=10_000)
         pg.locator("#omni-generate").tap()
@@ -282,13 +288,11 @@ def test_4_phone_layout_fits_and_is_tappable(browser, tmp_path) -> None:
         small = pg.evaluate("""() => [...document.querySelectorAll('#omni-generate, #omni-cancel, .omni-chip, #omni-add-key')]
             .map(e => [e.id || e.textContent.trim(), e.getBoundingClientRect().height]).filter(([, h]) => h < 32)""")
         assert not small, f"too small to tap: {small}"
-        chips = pg.locator(".omni-chip")
-        assert chips.count() >= 16
-        for i in range(chips.count()):
-            r = chips.nth(i).bounding_box()
-            assert r["x"] >= 0 and r["x"] + r["width"] <= PHONE["width"] + 1
-        shot = Path(os.environ.get("OMNI_SCREENSHOT_PHONE") or tmp_path / "studio_phone.png")
-        pg.screenshot(path=str(shot), full_page=True)
+        chips = pg.evaluate("""(w) => [...document.querySelectorAll('.omni-chip')].map(e => e.getBoundingClientRect())
+            .map(r => r.left >= 0 && r.right <= w + 1)""", PHONE["width"])
+        assert len(chips) >= 16 and all(chips)
+        if os.environ.get("OMNI_SCREENSHOT_PHONE"):
+            pg.screenshot(path=os.environ["OMNI_SCREENSHOT_PHONE"], full_page=True)
         assert not pg.errors, pg.errors
     finally:
         pg.context.close()
@@ -358,30 +362,23 @@ def test_7_plots_and_tables_fit(page) -> None:
         assert not clipped, clipped
 
 
-def test_8_wording_and_status_lines(browser) -> None:
+def test_8_wording_and_status_lines(page) -> None:
+    """(The "Error" + "✓ cleared" status line is checked on the phone test's fresh session.)"""
     from playwright.sync_api import expect
 
-    pg = open_page(browser)
-    try:
-        pg.locator("#omni-history-reload").click()                        # nothing picked yet: a toast only
-        expect(pg.locator(".toast-body, [data-testid=toast-body]").first).to_contain_text("Pick a run", timeout=10_000)
-        pg.locator("#omni-clear-keys").click()
-        expect(pg.locator("#omni-control-status")).to_contain_text("cleared", timeout=10_000)
-        assert "Error" not in pg.locator("#omni-control-status").inner_text()
-        pg.locator("#preset-happy_walk").click()
-        note = pg.locator("#omni-preset-note")
-        expect(note).to_contain_text("Happy walk", timeout=10_000)
-        description = note.inner_text()
-        assert len(description) > len("Preset “Happy walk”") + 5
-        pg.wait_for_timeout(1500)
-        assert note.inner_text() == description                           # not overwritten
-        pick_preset(pg, "fast")
-        generate(pg)
-        progress = pg.locator("#omni-progress").inner_text()
-        assert "done" in progress and not re.search(r"step 1 / 1", progress), progress
-        assert note.inner_text() == description
-    finally:
-        pg.context.close()
+    pg = page
+    pg.locator("#preset-happy_walk").click()
+    note = pg.locator("#omni-preset-note")
+    expect(note).to_contain_text("Happy walk", timeout=10_000)
+    description = note.inner_text()
+    assert len(description) > len("Preset “Happy walk”") + 5
+    pg.wait_for_timeout(1500)
+    assert note.inner_text() == description                           # not overwritten
+    pick_preset(pg, "fast")
+    generate(pg)
+    progress = pg.locator("#omni-progress").inner_text()
+    assert "done" in progress and not re.search(r"step 1 / 1", progress), progress
+    assert note.inner_text() == description
 
 
 def test_9_importing_a_preset_file_takes_its_length(page) -> None:
@@ -400,10 +397,10 @@ def test_9_importing_a_preset_file_takes_its_length(page) -> None:
 
 
 # ---------------------------------------------------------------------- issue 11 in the browser
-def test_two_sessions_never_see_each_other(browser) -> None:
+def test_two_sessions_never_see_each_other(browser, page) -> None:
     from playwright.sync_api import expect
 
-    a, b = open_page(browser), open_page(browser)
+    a, b = page, open_page(browser)          # the shared page is one session, a new context another
     try:
         type_into(a, "omni-prompt", "session alpha walks")
         generate(a)
@@ -423,7 +420,6 @@ def test_two_sessions_never_see_each_other(browser) -> None:
         assert b_links and not set(a_links) & set(b_links)
         assert "session alpha" in a.locator("#omni-metrics").inner_text()
     finally:
-        a.context.close()
         b.context.close()
 
 
