@@ -34,8 +34,8 @@ def _f(v, digits: int = 3, unit: str = "") -> str:
 
 def speed_section(d: dict) -> list[str]:
     out = ["## Speed and keyframe accuracy per preset", "",
-           f"`OMP_NUM_THREADS=2 .venv/bin/python benchmarks/bench_sampling.py --checkpoint omni/weights/default "
-           f"--presets fast,default,paper --out docs/results/bench_sampling.json` ({d['control']}; "
+           f"`.venv/bin/python benchmarks/bench_sampling.py --checkpoint omni/weights/default --threads {d['threads']} "
+           f"--presets {','.join(r['preset'] for r in d['rows'])} --out docs/results/bench_sampling.json` ({d['control']}; "
            f"{d['threads']} torch threads; weights `{d['weights']}`).", "",
            "| preset | sampler | guidance | start | s / sample | mean keyframe err (m) | max err (m) | "
            "keyframes that spike | bone CV | guidance iterations |", "|---|---|---|---|---|---|---|---|---|---|"]
@@ -99,7 +99,7 @@ def curve_section(d: dict) -> list[str]:
            "| checkpoint | steps | " + " | ".join(f"x0 MSE t={t}" for t in levels) +
            " | probes passed | mean accel (m/s²) | skating |", "|---|---|" + "---|" * (len(levels) + 3)]
     for r in d["rows"]:
-        out.append(f"| `{r['checkpoint']}` | {r['steps']} | " +
+        out.append(f"| {r['checkpoint']} | {r['steps']} | " +
                    " | ".join(_f(r["x0_mse"][str(t)] if str(t) in r["x0_mse"] else r["x0_mse"].get(t), 3)
                               for t in levels) +
                    f" | {_f(r['probe_pass'], 2)} | {_f(r['mean_acceleration'], 1)} | {_f(r['foot_skating'], 2)} |")
@@ -164,11 +164,19 @@ def main() -> None:
             missing.append(name)
             continue
         parts += fn(d)
-    for name in ("ablations.md", "tradeoff.md"):
-        if (RESULTS / name).is_file():
-            parts += [f"## {name[:-3].capitalize()}", "",
-                      f"[results/{name}](results/{name}) — measured on the previous default model (3,759 steps, "
-                      "guidance without the spike-free terms) and not rerun this round.", ""]
+    others = [(n, t) for n, t in (("motion_uses.md", "Bring your own motion: follow, in-between, edit"),
+                                   ("long_motion.md", "Long motions from a timeline: seams"),
+                                   ("scene_constraints.md", "Scene and region constraints"))
+              if (RESULTS / n).is_file()]
+    if others:
+        parts += ["## Other measurements", ""] + [f"* {t}: [results/{n}](results/{n})" for n, t in others] + [""]
+    previous = [n for n in ("results.md", "ablations.md", "tradeoff.md") if (RESULTS / "previous" / n).is_file()]
+    if previous:
+        parts += ["## Previous default model (not rerun this round)", "",
+                  "Measured on the previous default model (3,759 steps, pooled text, guidance without the "
+                  "spike-free terms, start from noise): " + ", ".join(
+                      f"[{n[:-3]}](results/previous/{n})" for n in previous) + ". These tables (Table 1 layout, "
+                  "Table 3 ablations, the time/accuracy trade-off) describe that model and code, not today's.", ""]
     if missing:
         parts += ["Not measured in this round: " + ", ".join(missing) + ".", ""]
     (ROOT / "docs" / "RESULTS.md").write_text("\n".join(parts))
