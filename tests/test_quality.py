@@ -104,6 +104,7 @@ def test_quality_report_schema_on_a_tiny_run(probe_data, tiny_evaluator, tmp_pat
         assert set(row) == {"fid", "r_top1", "r_top2", "r_top3", "matching", "diversity"}
         assert all(np.isfinite(v) for v in row.values())
     assert ev["real"]["fid"] < ev["generated"]["fid"]               # a random network is far from real motion
+    assert data["checkpoint_identity"] == {"path": None, "random_init": True}
     assert set(data["generation_settings"]) == {"text", "control"}
     assert data["generation_settings"]["control"]["steps"] == 2 and data["generation_settings"]["control"]["guidance"]
     assert "seed" not in data["generation_settings"]["text"]

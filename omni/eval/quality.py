@@ -461,11 +461,33 @@ def _summary(probes: dict[str, Any], realism: dict[str, Any], records: list[dict
     return out
 
 
+def checkpoint_identity(pipe: Any) -> dict[str, Any]:
+    """Which weights were measured: folder, sha256 of model.safetensors (first 16 hex digits),
+    trained steps from config.json's meta, and whether a retrieval bank sits beside the model.
+    Folders get replaced while a report runs; the path alone does not say what was measured."""
+    import hashlib
+
+    folder = pipe.meta.get("checkpoint")
+    info: dict[str, Any] = {"path": folder, "random_init": bool(pipe.meta.get("random_init"))}
+    if folder:
+        weights = Path(folder) / "model.safetensors"
+        if weights.is_file():
+            digest = hashlib.sha256()
+            with weights.open("rb") as fh:
+                for block in iter(lambda: fh.read(1 << 20), b""):
+                    digest.update(block)
+            info["model_sha256"] = digest.hexdigest()[:16]
+        info["trained_steps"] = pipe.meta.get("trained_steps")
+        info["retrieval_bank"] = getattr(pipe, "retrieval_bank", None) is not None
+    return info
+
+
 def run_quality(pipe: Any, data: str | Path, cfg: QualityConfig, evaluator: Any = None, progress: bool = True,
                 log: Callable[[str], None] | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
     """Run the whole report; returns (JSON-able result, figure data with the raw motions)."""
     data = Path(data)
     t_start = time.time()
+    identity = checkpoint_identity(pipe)   # before the long run: the folder may change under it
     clips = load_clips(data)
     if not any(c.split == "test" for c in clips):
         raise ValueError(f"data: {data} has no test clips in meta.json")
@@ -495,6 +517,7 @@ def run_quality(pipe: Any, data: str | Path, cfg: QualityConfig, evaluator: Any 
     result = {
         "schema": SCHEMA,
         "checkpoint": pipe.meta.get("checkpoint", "random_init" if pipe.meta.get("random_init") else None),
+        "checkpoint_identity": identity,
         "data": str(data),
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()},
         "settings": {"preset": cfg.preset, "steps": cfg.steps, "options": {k: repr(v) if not isinstance(

@@ -51,6 +51,11 @@ def to_markdown(result: dict[str, Any], png: str | None = "quality.png") -> str:
               + (f", {cfg['steps']} steps" if cfg.get("steps") else "") + f"; extra options: {opts}; seed "
               f"{cfg['seed']}. {t['generated_samples']} samples generated in {t['total_s']:.0f} s "
               f"({t['generation_s_per_sample']:.2f} s per sample).", ""]
+    ident = result.get("checkpoint_identity") or {}
+    if ident.get("model_sha256"):
+        lines += [f"Weights: `{ident['path']}/model.safetensors` sha256 {ident['model_sha256']}…, "
+                  f"{ident.get('trained_steps') or '?'} training steps, retrieval bank "
+                  f"{'yes' if ident.get('retrieval_bank') else 'no'}.", ""]
     if result.get("machine"):
         lines += [result["machine"], ""]
     if result.get("code_version"):
