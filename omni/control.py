@@ -320,7 +320,7 @@ def _parse_keyframe(kf: Any, where: str, n: int, errors: list[str]) -> Keyframe 
         t = _number(time_raw, f"{where}.time", errors)
         frame = None
         if t is not None:
-            frame = int(round(t * FPS))
+            frame = int(round(t * FPS)) if abs(t) * FPS <= 10 * n else -1   # 1e308 s: beyond, not an OverflowError
             if frame < 0 or frame > n - 1:
                 errors.append(f"{where}.time: {t} s is beyond the motion (length {n} frames = {n / FPS} s)")
                 frame = None

@@ -21,6 +21,15 @@ def test_control_from_json_refuses_non_json_text_with_value_error(text: str) -> 
         ControlSpec.from_json(text)
 
 
+@pytest.mark.parametrize("seconds", [1e308, -1e308, 1e20])
+def test_control_keyframe_time_that_is_no_frame(seconds: float) -> None:
+    """Found by the fuzzer: a time of 1e308 s made an OverflowError instead of "beyond the motion"."""
+    from omni.control import ControlSpec
+
+    with pytest.raises(ValueError, match=r"joints\.pelvis\[0\]\.time: .* beyond the motion"):
+        ControlSpec.from_json({"joints": {"pelvis": [{"time": seconds, "y": 1.0}]}})
+
+
 def test_control_from_json_on_a_non_utf8_file(tmp_path: Path) -> None:
     from omni.control import ControlSpec
 
