@@ -668,6 +668,31 @@ class ConstraintSet:
     def to_json(self) -> list[dict[str, Any]]:
         return [c.to_json() for c in self.constraints]
 
+    def scene_conflicts(self, keyframes: Iterable[Mapping[str, Any]], where: str = "constraints") -> list[str]:
+        """Keyframes (``ControlSpec.keyframes()`` rows, world frame, all three axes given) that lie
+        closer to the scene than a ``no_penetration`` constraint on their joint and frame allows:
+        a contact keyed inside a clearance can never be met (e.g. a foot 2 cm over a tread with a
+        3 cm clearance). Exact signed distance."""
+        out: list[str] = []
+        if self.scene is None:
+            return out
+        rows = [r for r in keyframes if all(v is not None for v in r["target"])]
+        if not rows:
+            return out
+        sd = self.scene.signed_distance(np.array([r["target"] for r in rows], dtype=np.float64))
+        total = self.total_length if self.total_length is not None else max(r["frame"] for r in rows) + 1
+        for i, c in enumerate(self.constraints):
+            if not c.needs_scene:
+                continue
+            f0, f1 = c.frame_range(total)
+            for r, d in zip(rows, sd):
+                if r["joint_index"] in c.joints and f0 <= r["frame"] <= f1 and d < c.radius - 1e-3:
+                    label = r.get("where") or f"joints.{r['joint']} frame {r['frame']}"
+                    out.append(f"{where}[{i}]: contradicts the keyframe {label}: it lies {d * 100:.1f} cm from the "
+                               f"scene, inside the {c.radius * 100:.1f} cm clearance (lower the radius for "
+                               f"{r['joint']} or move the keyframe)")
+        return out
+
     def report(self, joints: np.ndarray) -> list[list[dict[str, Any]]]:
         """Per sample, per constraint: how far and how often it is violated. ``joints``
         ``(N, T, 22, 3)`` or ``(T, 22, 3)`` in this set's frame (a window's own frame when placed;

@@ -21,19 +21,23 @@ Timeline JSON (validated like a control spec; every error names its field)::
 Segments are contiguous, at least ``MIN_SEGMENT_FRAMES`` long, ``MAX_TOTAL_FRAMES`` (60 s) in all.
 
 How (measured in ``benchmarks/long_motion.py``, numbers in ``docs/results/long_motion.json``):
-each segment's frames are cut into **windows** of at most 196 frames, generated one after the
-other by :meth:`omni.pipeline.OmniControlPipeline.generate` with the segment's prompt. A window
-after the first starts ``overlap`` frames *before* its new frames: those overlap frames are the
-motion made so far, given as dense keyframes on the ``continuity`` joints (all axes), so the
-network's hint branch and spatial guidance make the window continue it. Every window is
-generated in its own frame — the model always starts at the x–z origin facing +z — and placed
-in the world by a yaw + translation (:class:`omni.constraints.WorldTransform`) that puts the
-window's frame 0 on the motion's pelvis and heading at that frame: the root trajectory and the
-heading carry across. The timeline's keyframes are moved into each window's frame (a keyframe
-on only one of x / z cannot be rotated into a single axis and becomes an equality constraint
-in the world); constraints and scenes are evaluated in the world through the same transform.
-Over the overlap the new window is cross-faded in (smoothstep weights), so the join is
-continuous even where guidance stopped within its tolerance.
+each segment's frames are cut into **windows** of about equal length (at most 196 frames),
+generated one after the other by :meth:`omni.pipeline.OmniControlPipeline.generate` with the
+segment's prompt. A window after the first starts ``overlap`` frames *before* its new frames:
+those overlap frames are the motion made so far, given as dense keyframes on the
+``continuity`` joints (all axes; ``keyed_share`` of them), so the network's hint branch and
+spatial guidance make the window continue it. Every window is generated in its own frame —
+the model always starts at the x–z origin facing +z — and placed in the world by a yaw +
+translation (:class:`omni.constraints.WorldTransform`) that puts the window's frame 0 on the
+motion's pelvis and heading at that frame: the root trajectory and the heading carry across.
+Each window is generated ``lookahead`` frames past its end and those are dropped (a clip's last
+frames are its least reliable, and the next window starts from them); keyframes in the
+lookahead already steer it. The timeline's keyframes are moved into each window's frame (a
+keyframe on only one of x / z cannot be rotated into a single axis and becomes an equality
+constraint in the world); constraints and scenes are evaluated in the world through the same
+transform. Over the overlap the new window is cross-faded in (smoothstep weights), and a light
+low-pass (``seam_sigma``) is blended in around each join, away from keyframes: where the keyed
+overlap ends the window leaves a kink that the model damps out over a few frames.
 """
 from __future__ import annotations
 
@@ -62,6 +66,11 @@ MAX_PROMPT_CHARS: int = 500                # as the studio
 DEFAULT_OVERLAP_FRAMES: int = 20           # 1 s (benchmarks/long_motion.py --sweep)
 MIN_OVERLAP_FRAMES, MAX_OVERLAP_FRAMES = 2, 60
 DEFAULT_CONTINUITY: str = "all"
+DEFAULT_KEYED_SHARE: float = 1.0           # share of an overlap that is keyed (the rest only cross-faded)
+DEFAULT_LOOKAHEAD_FRAMES: int = 10         # generated past a window's end and dropped: a clip's last frames
+                                           # are its least reliable, and the next window starts from them
+MAX_LOOKAHEAD_FRAMES = 60
+DEFAULT_SEAM_SIGMA: float = 2.0            # frames: low-pass blended in around each join (0 = off)
 CONTINUITY_JOINTS: dict[str, tuple[int, ...]] = {
     "all": tuple(range(sk.NUM_JOINTS)),
     "controllable": sk.CONTROLLABLE_JOINTS,
@@ -328,18 +337,21 @@ class Window:
 
 def plan_windows(timeline: Timeline, overlap: int | None = None, window: int = sk.MAX_FRAMES) -> list[Window]:
     """Cut every segment into windows of ≤ ``window`` frames (overlap included), each with the
-    segment's prompt. A piece that would be too short for the model borrows more overlap; a
-    segment's last piece is never a sliver (the remainder is split in two)."""
+    segment's prompt: as few pieces as fit, all of about the same length (so no window is a
+    sliver that must turn towards a keyframe it could not see coming). A piece too short for the
+    model borrows more overlap."""
     ov = timeline.overlap if overlap is None else int(overlap)
     out: list[Window] = []
-    min_new = max(sk.MIN_FRAMES // 2, 1)
     for k, seg in enumerate(timeline.segments):
+        first_cap = window if seg.start == 0 else window - min(ov, seg.start)
+        cap = window - ov
+        rest = max(seg.frames - first_cap, 0)
+        pieces = 1 + math.ceil(rest / cap)
+        size = math.ceil(seg.frames / pieces)
         p = seg.start
         while p < seg.end:
             o = 0 if p == 0 else min(ov, p)
-            q = min(seg.end, p + window - o)
-            if 0 < seg.end - q < min_new:              # avoid a sliver at the segment's end
-                q = p + (seg.end - p + 1) // 2
+            q = min(seg.end, p + size, p + window - o)
             if q - p + o < sk.MIN_FRAMES:               # too short for the model: more overlap
                 o = min(p, sk.MIN_FRAMES - (q - p))
             out.append(Window(start=p - o, new=p, end=q, segment=k, prompt=seg.prompt))
@@ -400,19 +412,26 @@ class LongMotionResult:
 
 
 # ---------------------------------------------------------------------------- generation
+def _keyed_frames(w: Window, share: float) -> int:
+    """How many of a window's overlap frames are keyed (the rest is only cross-faded)."""
+    return 0 if not w.overlap else max(1, min(w.overlap, int(round(w.overlap * share))))
+
+
 def _window_control(timeline: Timeline, motion: np.ndarray, w: Window, tf: WorldTransform,
-                    target: np.ndarray, mask: np.ndarray) -> tuple[ControlSpec, list[Constraint]]:
-    """The window's control in its own frame: the overlap on the continuity joints, then the
-    timeline's keyframes of the new frames; single x / z keyframes become world equalities."""
+                    target: np.ndarray, mask: np.ndarray, keyed: int, lookahead: int = 0
+                    ) -> tuple[ControlSpec, list[Constraint]]:
+    """The window's control in its own frame: the first ``keyed`` overlap frames on the
+    continuity joints, then the timeline's keyframes of the new frames; single x / z keyframes
+    become world equalities."""
     keys: dict[str, dict[int, Keyframe]] = {}
     continuity = CONTINUITY_JOINTS[timeline.continuity]
-    if w.overlap:
-        local = tf.invert(motion[w.start:w.new])                     # (overlap, 22, 3)
+    if keyed:
+        local = tf.invert(motion[w.start:w.start + keyed])           # (keyed, 22, 3)
         for j in continuity:
             name = sk.JOINT_NAMES[j]
-            keys[name] = {f: Keyframe(f, *(float(v) for v in local[f, j])) for f in range(w.overlap)}
+            keys[name] = {f: Keyframe(f, *(float(v) for v in local[f, j])) for f in range(keyed)}
     equalities: list[Constraint] = []
-    for g in range(w.new, w.end):
+    for g in range(w.new, min(w.end + lookahead, len(target))):   # keys in the lookahead steer early
         for j in np.nonzero(mask[g].any(-1))[0]:
             m, t = mask[g, j], target[g, j]
             f = g - w.start
@@ -426,13 +445,14 @@ def _window_control(timeline: Timeline, motion: np.ndarray, w: Window, tf: World
             p = tf.invert(np.where(m, t, 0.0)[None])[0]                # x, z rotate together; y is y
             keys.setdefault(sk.JOINT_NAMES[j], {})[f] = Keyframe(
                 f, x=float(p[0]) if m[0] else None, y=float(t[1]) if m[1] else None, z=float(p[2]) if m[2] else None)
-    spec = ControlSpec(joints={n: tuple(kf[f] for f in sorted(kf)) for n, kf in keys.items()}, length=w.length)
+    spec = ControlSpec(joints={n: tuple(kf[f] for f in sorted(kf)) for n, kf in keys.items()})   # the window length (+ lookahead) is given to generate
     return spec, equalities
 
 
 def generate_long(pipe: Any, timeline: Any, *, seed: int = 0, preset: str = "fast", steps: int | None = None,
                   scene: Any = None, constraints: Any = None, overlap: int | None = None,
-                  continuity: str | None = None,
+                  continuity: str | None = None, keyed_share: float = DEFAULT_KEYED_SHARE,
+                  lookahead: int = DEFAULT_LOOKAHEAD_FRAMES, seam_sigma: float = DEFAULT_SEAM_SIGMA,
                   progress: Callable[[int, int, np.ndarray], bool | None] | None = None,
                   should_stop: Callable[[], bool] | None = None, **overrides: Any) -> LongMotionResult:
     """Generate the whole ``timeline`` (a :class:`Timeline`, dict, JSON or path) as one motion.
@@ -457,6 +477,12 @@ def generate_long(pipe: Any, timeline: Any, *, seed: int = 0, preset: str = "fas
         tl = Timeline(tl.segments, tl.joints, tl.constraints, tl.overlap, continuity)
     if progress is not None and not callable(progress):
         raise ValueError("progress: must be callable(step, total, preview_joints) or None")
+    if isinstance(keyed_share, bool) or not isinstance(keyed_share, (int, float)) or not 0 < keyed_share <= 1:
+        raise ValueError(f"keyed_share: must be in (0, 1], got {keyed_share!r}")
+    if isinstance(seam_sigma, bool) or not isinstance(seam_sigma, (int, float)) or not 0 <= seam_sigma <= 10:
+        raise ValueError(f"seam_sigma: must be 0..10 frames, got {seam_sigma!r}")
+    if isinstance(lookahead, bool) or not isinstance(lookahead, int) or not 0 <= lookahead <= MAX_LOOKAHEAD_FRAMES:
+        raise ValueError(f"lookahead: must be 0..{MAX_LOOKAHEAD_FRAMES} frames, got {lookahead!r}")
     if "num_samples" in overrides or "length" in overrides or "control" in overrides:
         raise ValueError("num_samples / length / control: a timeline makes one motion; its segments set the "
                          "length and its joints / constraints the control")
@@ -465,8 +491,11 @@ def generate_long(pipe: Any, timeline: Any, *, seed: int = 0, preset: str = "fas
     cset = ConstraintSet.gather(list(tl.constraints) + list(extra), scene=scene) if (tl.constraints or extra) else None
     if cset is not None:
         cset.check_length(n)
+        conflicts = cset.scene_conflicts(ControlSpec(joints=tl.joints).keyframes())
+        if conflicts:
+            raise ValueError("; ".join(conflicts))
     target, mask = tl.targets()
-    windows = plan_windows(tl)
+    windows = plan_windows(tl, window=sk.MAX_FRAMES - lookahead)
     motion = np.zeros((n, sk.NUM_JOINTS, 3), np.float64)
     per_window: list[dict[str, Any]] = []
     state = {"done": 0, "total": 0, "window_total": 0}   # denoising steps over the whole run
@@ -477,7 +506,8 @@ def generate_long(pipe: Any, timeline: Any, *, seed: int = 0, preset: str = "fas
         else:
             anchor = motion[w.start]
             tf = WorldTransform.from_heading(heading_of(anchor), (anchor[0, 0], 0.0, anchor[0, 2]))
-        spec, equalities = _window_control(tl, motion, w, tf, target, mask)
+        keyed = _keyed_frames(w, keyed_share)
+        spec, equalities = _window_control(tl, motion, w, tf, target, mask, keyed, lookahead)
         window_set = None
         if cset is not None or equalities:
             base = cset if cset is not None else ConstraintSet((), scene=scene)
@@ -489,25 +519,31 @@ def generate_long(pipe: Any, timeline: Any, *, seed: int = 0, preset: str = "fas
                 state["total"] = total * len(windows)
             if progress is None:
                 return None
-            so_far = np.concatenate([motion[:_w.start], _tf.apply(preview[0])], 0)[None].astype(np.float32)
+            so_far = np.concatenate([motion[:_w.start], _tf.apply(preview[0][:_w.length])], 0)[None].astype(np.float32)
             return progress(state["done"] + step, state["total"], so_far)
 
-        res = pipe.generate(w.prompt, control=spec if spec.joints else None, length=w.length,
+        res = pipe.generate(w.prompt, control=spec if spec.joints else None, length=w.length + lookahead,
                             seed=int(seed) + wi, num_samples=1, preset=preset, steps=steps,
                             progress=on_step, should_stop=should_stop, constraints=window_set, **overrides)
         state["done"] += state["window_total"]
-        world = tf.apply(res.joints[0].astype(np.float64))
+        world = tf.apply(res.joints[0, :w.length].astype(np.float64))   # the lookahead is dropped
         overlap_error = None
         if w.overlap:
             old = motion[w.start:w.new]
-            overlap_error = float(np.linalg.norm(world[:w.overlap] - old, axis=-1).mean())
-            a = _smoothstep(w.overlap)[:, None, None]
+            overlap_error = float(np.linalg.norm(world[:keyed] - old[:keyed], axis=-1).mean())
+            # Keep the keyed frames (met to the tolerance), fade the new window in over the free rest:
+            # both continue the same state, and the kink where the keys end is under a ~0 weight.
+            a = np.zeros((w.overlap, 1, 1))
+            a[keyed:, 0, 0] = _smoothstep(w.overlap - keyed)
             motion[w.start:w.new] = (1.0 - a) * old + a * world[:w.overlap]
         motion[w.new:w.end] = world[w.overlap:]
         per_window.append({"window": wi, "frames": [w.start, w.end], "new": w.new, "segment": w.segment,
                            "overlap_error_m": overlap_error,
                            "guidance_iterations": res.settings.get("guidance_iterations", 0),
                            "seconds": res.settings.get("timing", {}).get("total_s")})
+    joins = [w.new for w in windows if w.overlap]
+    if seam_sigma > 0:
+        motion = smooth_seams(motion, joins, mask, seam_sigma)
     joints = motion.astype(np.float32)[None]
     kf_errors, metrics = OmniControlPipeline._control_report(joints, target, mask, None)  # the pipeline's report
     report: list[list[dict[str, Any]]] = []
@@ -516,10 +552,10 @@ def generate_long(pipe: Any, timeline: Any, *, seed: int = 0, preset: str = "fas
 
         report = cset.report(joints)
         metrics[0].update(summary_metrics(report[0]))
-    joins = [w.new for w in windows if w.overlap]
     seams = seam_report(joints[0], joins, segment_joins=tl.joins)
     probes = segment_probes(joints[0], tl)
     settings = {"preset": preset, "seed": int(seed), "steps": steps, "overlap_frames": tl.overlap,
+                "keyed_share": float(keyed_share), "lookahead_frames": lookahead, "seam_sigma": float(seam_sigma),
                 "continuity": tl.continuity, "windows": per_window, "length": n,
                 "timing": {"total_s": round(time.perf_counter() - t0, 3)},
                 **({"scene": getattr(scene, "name", "scene")} if scene is not None else {}),
@@ -530,6 +566,32 @@ def generate_long(pipe: Any, timeline: Any, *, seed: int = 0, preset: str = "fas
 
 
 # ---------------------------------------------------------------------------- seams
+def smooth_seams(motion: np.ndarray, joins: Sequence[int], mask: np.ndarray, sigma: float,
+                 radius: int = SEAM_RADIUS) -> np.ndarray:
+    """``motion (T, 22, 3)`` with a Gaussian low-pass (``sigma`` frames) blended in around each
+    join: full weight within ``radius / 2`` frames, a cosine taper to none at ``1.5 · radius``.
+    A window leaves its own dynamics where its keyed overlap ends (a kink the model then damps
+    out over a few frames); the low-pass removes it. Joints keep their keyframes (``mask``
+    ``(T, 22, 3)``): the weight falls to 0 at a keyframe of that joint (Gaussian, 2 frames)."""
+    from scipy.ndimage import gaussian_filter1d
+
+    t = np.arange(len(motion))
+    weight = np.zeros(len(motion))
+    for g in joins:
+        d = np.abs(t - g)
+        w = np.where(d <= radius / 2, 1.0, 0.5 * (1 + np.cos(np.pi * np.clip((d - radius / 2) / radius, 0, 1))))
+        weight = np.maximum(weight, w)
+    keyed = mask.any(-1)                                                  # (T, 22)
+    near = np.zeros(keyed.shape)
+    for j in np.nonzero(keyed.any(0))[0]:
+        frames = np.nonzero(keyed[:, j])[0]
+        dist = np.abs(t[:, None] - frames[None]).min(1)
+        near[:, j] = np.exp(-0.5 * (dist / 2.0) ** 2)
+    w = (weight[:, None] * (1.0 - near))[..., None]                       # (T, 22, 1)
+    low = gaussian_filter1d(motion, sigma, axis=0, mode="nearest")
+    return motion + w * (low - motion)
+
+
 def per_frame_acceleration(joints: np.ndarray, fps: int = sk.FPS) -> np.ndarray:
     """``(T,)`` m/s²: mean over joints of |p[t-1] − 2p[t] + p[t+1]|·fps² (NaN at both ends)."""
     j = np.asarray(joints, dtype=np.float64)

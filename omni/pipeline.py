@@ -479,6 +479,10 @@ class OmniControlPipeline:
         if gcfg is None:
             raise ValueError("constraints: need spatial guidance (guidance=None disables it)")
         cset.check_length(length)
+        if spec is not None and cset.transform is None:   # a long motion's windows are checked once, globally
+            conflicts = cset.scene_conflicts(spec.keyframes())
+            if conflicts:
+                raise ValueError("; ".join(conflicts))
         return cset
 
     def generate_batch(self, texts: list[str], hint: torch.Tensor, mask: torch.Tensor,

@@ -24,7 +24,7 @@ __all__ = ["EXAMPLE_SCENES", "room", "low_doorway", "stairs", "CHAIR", "SEAT_HEI
 
 WOOD = (0.62, 0.45, 0.30, 1.0)
 FABRIC = (0.36, 0.46, 0.62, 1.0)
-WALL = (0.82, 0.80, 0.76, 1.0)
+WALL = (0.82, 0.80, 0.76, 0.35)    # see-through: the room's furniture shows from any side
 STONE = (0.66, 0.66, 0.70, 1.0)
 
 SEAT_HEIGHT: float = 0.45          # top of the chair's seat

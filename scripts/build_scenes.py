@@ -18,7 +18,15 @@ sys.path.insert(0, str(ROOT))
 from omni.scene_library import ARMREST_HEIGHT, CHAIR, EXAMPLE_SCENES  # noqa: E402
 from omni.scene_presets import SCENES_DIR  # noqa: E402
 
-ALL_JOINTS_CLEAR = {"type": "no_penetration", "joints": "all", "radius": 0.03}
+def clear_all_but(*contact_joints: str) -> list[dict]:
+    """Every joint 3 cm clear of the mesh, except the contact joints (keyed a little closer to
+    their surface: 2 cm for a foot, 4 cm for a wrist), which only must not enter it."""
+    from omni.motion.skeleton import JOINT_NAMES
+
+    return [{"type": "no_penetration", "joints": [j for j in JOINT_NAMES if j not in contact_joints], "radius": 0.03},
+            {"type": "no_penetration", "joints": list(contact_joints), "radius": 0.0}]
+
+
 LEGS = ["left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle", "left_foot", "right_foot"]
 UPPER = ["pelvis", "spine1", "spine2", "spine3", "neck", "head", "left_collar", "right_collar", "left_shoulder",
          "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist"]
@@ -53,7 +61,7 @@ PRESETS = {
                         f"top ({ARMREST_HEIGHT:g} m, read from the mesh) while the body stays out of the chair."),
         "scene": "room.glb", "prompt": "a person puts their hands on the armrest",
         "contacts": [{"type": "touch", "at": armrest_point(), "frames": [90, 160], "every": 5, "joint": "right_wrist"}],
-        "control": {"constraints": [ALL_JOINTS_CLEAR]},
+        "control": {"constraints": clear_all_but("right_wrist")},
         "settings": {"length_seconds": 9.8, "seed": 10, "preset": "fast"}},
     "low_ceiling": {
         "name": "scene_low_ceiling", "title": "Head under a low ceiling (doorway)",
@@ -77,7 +85,7 @@ PRESETS = {
                      {"type": "stand", "at": [-0.1, 1.65], "frames": [78, 82], "joint": "right_foot"},
                      {"type": "stand", "at": [0.1, 1.95], "frames": [96, 100], "joint": "left_foot"},
                      {"type": "stand", "at": [-0.1, 2.25], "frames": [114, 118], "joint": "right_foot"}],
-        "control": {"constraints": [ALL_JOINTS_CLEAR]},
+        "control": {"constraints": clear_all_but("left_foot", "right_foot")},
         "settings": {"length_seconds": 8.0, "seed": 10, "preset": "fast"}},
 }
 

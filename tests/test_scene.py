@@ -210,3 +210,20 @@ def test_cli_generate_scene(tmp_path, capsys):
     bad.write_text("not a mesh")
     assert main(["generate-scene", "--scene", str(bad), "--text", "walk", "--out", str(out), "--random-init", "tiny"]) == 2
     assert "bad.obj: contains no triangle mesh" in capsys.readouterr().err
+
+
+def test_a_contact_inside_a_clearance_is_a_conflict():
+    """A foot keyed 2 cm over a tread cannot also keep 3 cm clear of the mesh: reported, not run."""
+    from omni.constraints import ConstraintSet
+    from omni.control import ControlSpec
+    from omni.pipeline import OmniControlPipeline
+
+    stairs = EXAMPLE_SCENES["stairs"]()
+    keys = contact_keyframes(stairs, [{"type": "stand", "at": [0.0, 1.35], "frames": [10, 12], "joint": "left_foot"}], 40)
+    spec = ControlSpec.from_json({"length": 40, "joints": keys,
+                                  "constraints": [{"type": "no_penetration", "joints": "all", "radius": 0.03}]})
+    errors = ConstraintSet(spec.constraints, scene=stairs).scene_conflicts(spec.keyframes())
+    assert errors and errors[0].startswith("constraints[0]: contradicts the keyframe joints.left_foot frame 10")
+    with pytest.raises(ValueError, match="inside the 3.0 cm clearance"):
+        OmniControlPipeline.random_init().generate("walk", control=spec, constraints=ConstraintSet((), scene=stairs),
+                                                   preset="fast", steps=2)

@@ -103,8 +103,8 @@ def top_view(scene: Scene) -> tuple[np.ndarray, dict[str, float]]:
     lo = np.minimum(lo, [-0.5, 0, -0.5]) - 0.3
     hi = np.maximum(hi, [0.5, 0, 0.5]) + 0.3
     heights, xs, zs = scene.height_map(TOP_VIEW_RES, (lo, hi))
-    top = max(float(heights.max()), 1e-6)
-    t = (heights / top)[::-1]                                   # row 0 = the largest z
+    # sqrt of height up to 1.2 m: seats, treads and table tops stand out, walls saturate
+    t = np.sqrt(np.clip(heights / 1.2, 0.0, 1.0))[::-1]        # row 0 = the largest z
     rgb = np.stack([0.15 + 0.8 * t, 0.25 + 0.55 * t, 0.45 + 0.25 * t], -1)
     rgb[heights[::-1] <= 0] = (0.10, 0.12, 0.17)
     img = (np.clip(rgb, 0, 1) * 255).astype(np.uint8)
@@ -157,7 +157,7 @@ class SceneCard:
                 self.example = gr.Dropdown(list(EXAMPLES), value=None, label="Example scene", elem_id="omni-scene-example")
                 self.upload = gr.File(label=f"…or your own mesh (.glb .gltf .obj .ply, ≤ {MAX_SCENE_BYTES // 2**20} MB, "
                                             "closed surfaces, metres, y up)", file_types=list(SCENE_SUFFIXES),
-                                      type="filepath", height=100, elem_id="omni-scene-upload")
+                                      type="filepath", height=140, elem_id="omni-scene-upload")
                 self.info = gr.Markdown("No scene yet.", elem_id="omni-scene-info")
             with gr.Column(scale=3, min_width=320):
                 self.preview = gr.Model3D(label="Scene", height=280, clear_color=(0.06, 0.09, 0.16, 1.0),
@@ -286,6 +286,8 @@ class SceneCard:
             opened = open_scene(str(p.scene_path), p.scene_path.name)
             joints = sorted({j for c in constraints for j in
                              ([c["joint"]] if "joint" in c else c["joints"] if isinstance(c["joints"], list) else ["all"])})
+            if "all" in joints or set(joints) >= set(JOINT_NAMES):
+                joints = ["all"]
             return [*opened, p.prompt, p.length / FPS, p.seed, p.preset, *views,
                     {"constraints": constraints, "overrides": dict(p.overrides or {})}, joints or ["all"],
                     f"**Scene preset “{html.escape(p.title)}”** — {html.escape(p.description)}"]

@@ -263,15 +263,17 @@ class TimelineCard:
                                           column_count=(2, "fixed"), interactive=True, label="Segments (click a row to select it)",
                                           elem_id="omni-timeline-table")
                 with gr.Row(elem_classes="omni-wrap-row"):
-                    self.add = gr.Button("＋ Add segment", size="sm", elem_id="omni-timeline-add")
+                    self.add = gr.Button("+ Add segment", size="sm", elem_id="omni-timeline-add")
                     self.up = gr.Button("▲ Move up", size="sm", elem_id="omni-timeline-up")
                     self.down = gr.Button("▼ Move down", size="sm", elem_id="omni-timeline-down")
                     self.remove = gr.Button("✕ Remove", size="sm", elem_id="omni-timeline-remove")
                 self.selected = gr.Number(value=1, precision=0, minimum=1, label="Selected segment",
                                           elem_id="omni-timeline-selected", min_width=120)
-                self.status = gr.Markdown("", elem_id="omni-timeline-status")
+                initial = parse_timeline_text(timeline_text(DEFAULT_SEGMENTS, ""))
+                self.status = gr.Markdown(f"{len(initial.segments)} segment(s), {initial.total_frames / FPS:g} s",
+                                          elem_id="omni-timeline-status")
             with gr.Column(scale=3, min_width=320):
-                self.figure = gr.Plot(label="Timeline", elem_id="omni-timeline-figure")
+                self.figure = gr.Plot(value=timeline_figure(initial), label="Timeline", elem_id="omni-timeline-figure")
                 self.controls = gr.Code(value="", language="json", lines=6, elem_id="omni-timeline-controls",
                                         label="Keyframes & constraints (global time): {\"joints\": …, \"constraints\": […]}")
                 with gr.Row(elem_classes="omni-wrap-row"):
