@@ -4,12 +4,13 @@
                                            [--preset walk_to_chair_sit]
 
 Starts the studio in-process on a free port, loads a gallery preset, generates with the
-``default`` quality preset and saves a full-page PNG at 1360 px wide, then the same at 390 px
-(a phone) (Debian chromium, no browser download).
+``default`` quality preset and saves a full-page PNG at 1360 px wide, then three screens of the
+same at 390 px (a phone) side by side (Debian chromium, no browser download).
 """
 from __future__ import annotations
 
 import argparse
+import io
 import os
 import socket
 import sys
@@ -30,6 +31,7 @@ def main() -> int:
     ap.add_argument("--phone", type=Path, default=ROOT / "docs" / "screenshot_phone.png")
     ap.add_argument("--preset", default="walk_to_chair_sit", help="examples/<name>.json")
     args = ap.parse_args()
+    from PIL import Image
     from playwright.sync_api import expect, sync_playwright
 
     import app
@@ -56,7 +58,21 @@ def main() -> int:
             pg.wait_for_selector("#omni-model canvas", timeout=60_000)
             pg.wait_for_timeout(5000)  # let the viewer draw the animation
             out.parent.mkdir(parents=True, exist_ok=True)
-            pg.screenshot(path=str(out), full_page=True)
+            if viewport["width"] >= 600:
+                pg.screenshot(path=str(out), full_page=True)
+            else:
+                # A phone page is ~8 screens tall: show three screens side by side (the prompt, the
+                # controls, the result), as a phone shows them.
+                shots = []
+                for anchor in ("#omni-prompt", "#omni-sketcher", "#omni-model"):
+                    pg.locator(anchor).evaluate("e => e.scrollIntoView({block: 'start'})")
+                    pg.wait_for_timeout(1500)
+                    shots.append(Image.open(io.BytesIO(pg.screenshot())))
+                sheet = Image.new("RGB", (sum(im.width for im in shots) + 20 * (len(shots) - 1), shots[0].height),
+                                  "white")
+                for i, im in enumerate(shots):
+                    sheet.paste(im, (i * (im.width + 20), 0))
+                sheet.save(out)
             print(f"wrote {out}")
             ctx.close()
         browser.close()
