@@ -18,7 +18,7 @@ README_BEGIN, README_END = "<!-- results:begin (scripts/make_results.py) -->", "
 
 
 def _load(name: str) -> dict | None:
-    path = RESULTS / name
+    path = (ROOT / name) if name.startswith("benchmarks/") else RESULTS / name
     return json.loads(path.read_text()) if path.is_file() else None
 
 
@@ -119,6 +119,26 @@ def sweep_section(d: dict) -> list[str]:
     return out + [""]
 
 
+def load_section(d: dict) -> list[str]:
+    out = ["## Many users at once", "", f"`{d['command']}` (machine load average before: "
+           f"{d.get('load_average_before')}). Lost must be 0; every completed job's GLB is validated.", "",
+           "| concurrency | users | submitted | completed | cancelled | disconnected | failed | lost | latency p50 / p95 (s) "
+           "| queue wait p50 / p95 (s) | peak server memory (MB) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    out += [f"| {r['concurrency']} | {r['users']} | {r['submitted']} | {r['completed']} | {r['cancelled']} | "
+            f"{r['disconnected']} | {r['failed']} | {r['lost']} | {_f(r['latency_p50_s'], 1)} / {_f(r['latency_p95_s'], 1)} | "
+            f"{_f(r['queue_wait_p50_s'], 1)} / {_f(r['queue_wait_p95_s'], 1)} | {_f(r['server_peak_rss_mb'], 0)} |"
+            for r in d["runs"]]
+    return out + [""]
+
+
+def fuzz_section(d: dict) -> list[str]:
+    out = ["## Fuzzing the control parsers", "", f"`{d['command']}`: only clear `ValueError`s are allowed.", "",
+           "| parser | cases | accepted | clear errors | crashes | hangs | over memory |", "|---|---|---|---|---|---|---|"]
+    out += [f"| {name} | {p['cases']} | {p['accepted']} | {p['value_errors']} | {p['crashes']} | {p['hangs']} | "
+            f"{p['over_memory']} |" for name, p in d["parsers"].items()]
+    return out + [""]
+
+
 def table1_section(d: dict) -> list[str]:
     a, real = d["average"], d.get("real", {})
     return ["## Control accuracy, realism and text matching (the paper's Table 1 layout)", "",
@@ -158,6 +178,8 @@ def main() -> None:
     for name, fn in (("bench_sampling.json", speed_section), ("control_quality.json", control_section),
                      ("retrieval.json", retrieval_section), ("training_curve.json", curve_section),
                      ("sampler_sweep.json", sweep_section),
+                     ("benchmarks/results/load.json", load_section),
+                     ("benchmarks/results/fuzz_control.json", fuzz_section),
                      ("results.json", table1_section), ("quality/quality.json", quality_section)):
         d = _load(name)
         if d is None:
