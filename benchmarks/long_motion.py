@@ -6,7 +6,8 @@
 A 30 s timeline of three segments (user-style prompts of ``omni.eval.prompts`` with their
 action labels: walk 10 s → wave the right hand 8 s → walk and turn left 12 s, each with one
 keyframe of its own) is generated with every continuation scheme of ``--schemes``
-(``continuity`` joints × overlap frames, see ``omni.long_motion``). Per run: mean joint
+(``continuity`` joints × overlap frames × the keyed share of the overlap, the dropped lookahead
+and the seam low-pass; see ``omni.long_motion``). Per run: mean joint
 acceleration and foot skating within ±10 frames of each join vs everywhere else (target: ≤ 1.3×),
 the overlap error (how far a window's overlap frames land from the motion so far), keyframe
 errors, the realism measures of the whole motion, and the prompt probe of every segment. The
@@ -31,11 +32,15 @@ from omni.eval.prompts import USER_PROMPTS  # noqa: E402
 SEGMENTS = [("walk", 10.0, {"joints": {"pelvis": [{"time": 9.0, "x": 0.2, "z": 5.0}]}}),
             ("wave_right", 8.0, {"joints": {"right_wrist": [{"time": 4.0, "y": 1.6}]}}),
             ("turn_left", 12.0, {"joints": {"pelvis": [{"time": 11.0, "x": -2.0, "z": 8.0}]}})]
-SCHEMES = {  # name: (continuity joints, overlap frames, generate() overrides)
-    "all_20": ("all", 20, {}), "all_10": ("all", 10, {}), "all_40": ("all", 40, {}),
-    "controllable_20": ("controllable", 20, {}), "pelvis_20": ("pelvis", 20, {}),
+SCHEMES = {  # name: (continuity joints, overlap frames, generate_long() options / generate() overrides)
+    "all_40": ("all", 40, {}),                                        # the default
+    "all_40_no_seam_smoothing": ("all", 40, {"seam_sigma": 0.0}),
+    "all_40_no_lookahead": ("all", 40, {"lookahead": 0}),
+    "all_40_half_keyed": ("all", 40, {"keyed_share": 0.5}),
+    "all_20": ("all", 20, {}), "all_60": ("all", 60, {}),
+    "controllable_40": ("controllable", 40, {}), "pelvis_40": ("pelvis", 40, {}),
     # the rigid-skeleton polish off: keyframes vs bones (see the summary's keyframe errors)
-    "all_20_no_polish": ("all", 20, {"guidance_polish_iters": 0}),
+    "all_40_no_polish": ("all", 40, {"guidance_polish_iters": 0}),
 }
 
 

@@ -63,7 +63,7 @@ MAX_TOTAL_FRAMES: int = 60 * sk.FPS        # 60 s
 MIN_SEGMENT_FRAMES: int = sk.MIN_FRAMES    # 1.2 s: the shortest motion the model makes
 MAX_SEGMENTS: int = 32
 MAX_PROMPT_CHARS: int = 500                # as the studio
-DEFAULT_OVERLAP_FRAMES: int = 20           # 1 s (benchmarks/long_motion.py --sweep)
+DEFAULT_OVERLAP_FRAMES: int = 40           # 2 s (benchmarks/long_motion.py: the smoothest joins)
 MIN_OVERLAP_FRAMES, MAX_OVERLAP_FRAMES = 2, 60
 DEFAULT_CONTINUITY: str = "all"
 DEFAULT_KEYED_SHARE: float = 1.0           # share of an overlap that is keyed (the rest only cross-faded)
@@ -571,8 +571,10 @@ def smooth_seams(motion: np.ndarray, joins: Sequence[int], mask: np.ndarray, sig
     """``motion (T, 22, 3)`` with a Gaussian low-pass (``sigma`` frames) blended in around each
     join: full weight within ``radius / 2`` frames, a cosine taper to none at ``1.5 · radius``.
     A window leaves its own dynamics where its keyed overlap ends (a kink the model then damps
-    out over a few frames); the low-pass removes it. Joints keep their keyframes (``mask``
-    ``(T, 22, 3)``): the weight falls to 0 at a keyframe of that joint (Gaussian, 2 frames)."""
+    out over a few frames); the low-pass removes it. Bones keep their lengths (the smoothed bone
+    directions are chained from the pelvis with the original lengths), and joints keep their
+    keyframes (``mask`` ``(T, 22, 3)``: the weight falls to 0 at a keyframe of that joint,
+    Gaussian, 2 frames)."""
     from scipy.ndimage import gaussian_filter1d
 
     t = np.arange(len(motion))
@@ -589,7 +591,17 @@ def smooth_seams(motion: np.ndarray, joins: Sequence[int], mask: np.ndarray, sig
         near[:, j] = np.exp(-0.5 * (dist / 2.0) ** 2)
     w = (weight[:, None] * (1.0 - near))[..., None]                       # (T, 22, 1)
     low = gaussian_filter1d(motion, sigma, axis=0, mode="nearest")
-    return motion + w * (low - motion)
+    blended = motion + w * (low - motion)
+    # Averaging positions shortens a limb that swings; keep every bone's length: walk the chain
+    # from the pelvis with the smoothed bone directions and the original lengths.
+    out = blended.copy()
+    for j in range(1, sk.NUM_JOINTS):
+        p = sk.PARENTS[j]
+        d = blended[:, j] - blended[:, p]
+        length = np.linalg.norm(motion[:, j] - motion[:, p], axis=-1, keepdims=True)
+        out[:, j] = out[:, p] + d / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-9) * length
+    k = near[..., None]                                                   # keyframed joints stay on target
+    return k * motion + (1.0 - k) * out
 
 
 def per_frame_acceleration(joints: np.ndarray, fps: int = sk.FPS) -> np.ndarray:

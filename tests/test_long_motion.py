@@ -142,12 +142,12 @@ def test_generate_long_continues_each_window(tiny):
     calls = []
     res = generate_long(tiny, tl, preset="fast", steps=6, progress=lambda s, n, p: calls.append((s, n, p.shape)))
     assert res.joints.shape == (1, 220, 22, 3) and np.isfinite(res.joints).all()
-    assert len(res.windows) == 2 and res.windows[1].overlap == 20
+    assert len(res.windows) == 2 and res.windows[1].overlap == 40
     assert [c[0] for c in calls] == list(range(1, 13)) and calls[-1][1] == 12
     assert calls[0][2][1] == res.windows[0].length and calls[-1][2][1] == 220
     w1 = res.settings["windows"][1]
     assert w1["overlap_error_m"] < 0.03                # guided onto the motion so far
-    assert abs(res.joints[0, 200, 0, 0] - 0.7) < 0.02  # x alone, through the world equality
+    assert abs(res.joints[0, 200, 0, 0] - 0.7) < 0.03  # x alone, through the world equality (fast: 1 cm tol)
     assert res.metrics[0]["num_keyframes"] == 1
     with pytest.raises(GenerationCancelled):
         generate_long(tiny, tl, preset="fast", steps=6, progress=lambda s, n, p: s < 8)

@@ -279,7 +279,7 @@ class TimelineCard:
                 with gr.Row(elem_classes="omni-wrap-row"):
                     self.place = gr.Button("Place the editor's keyframes at the selected segment", size="sm",
                                            elem_id="omni-timeline-place")
-                    self.overlap = gr.Slider(0.5, 3.0, value=1.0, step=0.1, label="Window overlap (s)", min_width=160)
+                    self.overlap = gr.Slider(0.5, 3.0, value=2.0, step=0.1, label="Window overlap (s)", min_width=160)
         with gr.Row(elem_classes="omni-run-row"):
             self.run = gr.Button("Generate the timeline", variant="primary", elem_id="omni-timeline-run")
             self.cancel = gr.Button("Cancel", elem_id="omni-timeline-cancel")
