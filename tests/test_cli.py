@@ -72,3 +72,83 @@ def test_validate_control(tmp_path, capsys):
     assert main(["validate-control", str(bad)]) == 1
     lines = capsys.readouterr().out.strip().splitlines()
     assert len(lines) == 3 and any("joints.pelvis[0].y" in line for line in lines)
+
+
+# --------------------------------------------------------------------------- gallery preset files
+def test_generate_takes_a_gallery_preset_as_control(tmp_path, capsys):
+    """Issue 10 defect 11: the README's `--control examples/pelvis_circle.json` is a preset file
+    (prompt + control + settings); its control, length and settings are used, the flags win."""
+    from omni.__main__ import main
+
+    preset = json.loads((ROOT / "examples/pelvis_circle.json").read_text())
+    out = tmp_path / "circle"
+    rc = main(["generate", "--text", "a person walks in a circle", "--control", str(ROOT / "examples/pelvis_circle.json"),
+               "--out", str(out), "--num-samples", "2", "--random-init", "tiny", "--steps", "2"])
+    assert rc == 0, capsys.readouterr().err
+    assert "preset file 'pelvis_circle': 98 keyframes, 196 frames, seed 10, preset default, 2 sample(s)" \
+        in capsys.readouterr().out
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["text"] == "a person walks in a circle"                        # --text wins
+    s = metrics["settings"]
+    assert (s["seed"], s["preset"], s["length"], s["num_samples"]) == (preset["settings"]["seed"], "default", 196, 2)
+    assert np.load(out / "sample_1.npy").shape == (196, 22, 3)
+    assert json.loads((out / "control.json").read_text()) == preset["control"]
+
+    # --preset-file: the preset's prompt when --text is not given; its control checked at its length
+    out = tmp_path / "wave"
+    rc = main(["generate", "--preset-file", str(ROOT / "examples/wave_right_hand.json"), "--out", str(out),
+               "--random-init", "tiny", "--steps", "2", "--seed", "3", "--preset", "fast"])
+    assert rc == 0, capsys.readouterr().err
+    wave = json.loads((ROOT / "examples/wave_right_hand.json").read_text())
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["text"] == wave["prompt"] and metrics["settings"]["seed"] == 3
+    assert metrics["settings"]["preset"] == "fast" and metrics["settings"]["length"] == 120
+
+
+def test_preset_file_errors_name_the_file_and_field(tmp_path, capsys):
+    from omni.__main__ import main
+
+    preset = json.loads((ROOT / "examples/kick_point.json").read_text())
+    bad = tmp_path / "kick.json"
+    bad.write_text(json.dumps({**preset, "settings": {**preset["settings"], "seed": -1}}))
+    args = ["--out", str(tmp_path / "o"), "--random-init", "tiny", "--steps", "2"]
+    assert main(["generate", "--control", str(bad), *args]) == 2
+    assert "kick.json: settings.seed: must be an integer ≥ 0, got -1" in capsys.readouterr().err
+    bad.write_text(json.dumps({**preset, "settings": {**preset["settings"], "length_seconds": 1.5}}))
+    assert main(["generate", "--control", str(bad), *args]) == 2
+    assert "kick.json: control: length: 30 frames conflicts with control.length 120" in capsys.readouterr().err
+    free = {k: v for k, v in preset["control"].items() if k != "length"}    # the preset's length is the control's
+    bad.write_text(json.dumps({**preset, "control": free, "settings": {**preset["settings"], "length_seconds": 1.5}}))
+    assert main(["generate", "--control", str(bad), *args]) == 2
+    assert "kick.json: control: length: 30 frames is too short for the control's keyframe" in capsys.readouterr().err
+    control = tmp_path / "control.json"
+    control.write_text(json.dumps(CONTROL))
+    assert main(["generate", "--preset-file", str(control), *args]) == 2
+    assert "control.json: not a preset file" in capsys.readouterr().err
+    assert main(["generate", "--control", str(control), *args]) == 2      # a control has no prompt
+    assert "--text: required" in capsys.readouterr().err
+    assert main(["generate", "--text", "x", "--control", str(ROOT / "examples/bow.json"), "--length", "30", *args]) == 2
+    assert "length: 30 frames conflicts with control.length 80" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_validate_control_takes_a_preset_file(tmp_path, capsys):
+    from omni.__main__ import main
+
+    assert main(["validate-control", str(ROOT / "examples/pelvis_circle.json")]) == 0
+    assert "OK - preset 'pelvis_circle', length 196, 98 keyframes; joints: pelvis (98)" in capsys.readouterr().out
+    preset = json.loads((ROOT / "examples/kick_point.json").read_text())
+    bad = tmp_path / "kick.json"
+    bad.write_text(json.dumps({**preset, "settings": {**preset["settings"], "preset": "turbo"}}))
+    assert main(["validate-control", str(bad)]) == 1
+    assert "kick.json: settings.preset: must be one of fast, default, paper, got 'turbo'" in capsys.readouterr().out
+
+
+def test_every_gallery_file_is_a_valid_preset() -> None:
+    from omni.preset_file import load_preset_file
+
+    files = sorted((ROOT / "examples").glob("*.json"))
+    assert len(files) >= 16
+    for path in files:
+        p = load_preset_file(path)
+        assert p.prompt and p.length == round(json.loads(path.read_text())["settings"]["length_seconds"] * 20)

@@ -1,4 +1,8 @@
-"""``python -m omni generate``: text (+ control JSON) → sample_<i>.npy / .bvh / .glb, control.json, metrics.json."""
+"""``python -m omni generate``: text (+ control JSON) → sample_<i>.npy / .bvh / .glb, control.json, metrics.json.
+
+``--control`` takes a control file or a gallery preset file (``examples/*.json``: prompt + control +
+settings, see :mod:`omni.preset_file`); flags given on the command line win over the preset's.
+"""
 from __future__ import annotations
 
 import argparse
@@ -7,23 +11,16 @@ from pathlib import Path
 
 import numpy as np
 
-from omni.motion.skeleton import FPS, MAX_FRAMES, MIN_FRAMES
+from omni.commands.control_input import add_control_arguments, resolve_inputs
 
 
 def register(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--text", required=True, help="prompt ('' = unconditional)")
-    parser.add_argument("--control", type=Path, default=None, help="control spec JSON file (see omni.control)")
-    group = parser.add_mutually_exclusive_group()
-    group.add_argument("--length-seconds", type=float, default=None, help="motion length in seconds (20 fps)")
-    group.add_argument("--length", type=int, default=None, help="motion length in frames (24..196)")
+    add_control_arguments(parser)   # --text --control/--preset-file --length(-seconds) --preset --seed --num-samples
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--checkpoint", type=Path, default=None, help="checkpoint folder (default: the shipped model)")
     parser.add_argument("--random-init", choices=("tiny", "small"), default=None,
                         help="use an untrained model of this size instead of a checkpoint (tests, benchmarks)")
-    parser.add_argument("--preset", choices=("fast", "default", "paper"), default="default")
-    parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--steps", type=int, default=None, help="denoising steps (overrides the preset)")
-    parser.add_argument("--num-samples", type=int, default=1)
     parser.add_argument("--cfg-scale", type=float, default=None, help="classifier-free guidance scale")
     parser.add_argument("--device", default=None, help="cpu / cuda (default: auto)")
     parser.add_argument("--no-glb", action="store_true", help="skip the GLB files")
@@ -32,24 +29,14 @@ def register(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from omni.control import ControlSpec
     from omni.pipeline import OmniControlPipeline
 
     if args.checkpoint is not None and args.random_init is not None:
         raise ValueError("--checkpoint and --random-init: give one of them")
-    length = args.length
-    if args.length_seconds is not None:
-        if not args.length_seconds > 0:
-            raise ValueError(f"--length-seconds: must be positive, got {args.length_seconds}")
-        length = int(round(args.length_seconds * FPS))
-    if args.control is not None and not args.control.is_file():
-        raise ValueError(f"--control: file {args.control} not found")
     # Validate the cheap inputs before loading a model and a text encoder (seconds).
-    control = ControlSpec.from_json(args.control) if args.control is not None else None
-    if control is not None:
-        control.resolve_length(length)
-    elif length is not None and not MIN_FRAMES <= length <= MAX_FRAMES:
-        raise ValueError(f"length: {length} frames is outside {MIN_FRAMES}..{MAX_FRAMES}")
+    inputs = resolve_inputs(args)
+    if inputs.preset_file is not None:
+        print(inputs.describe())
     pipe = (OmniControlPipeline.random_init(args.random_init, device=args.device) if args.random_init
             else OmniControlPipeline.from_pretrained(args.checkpoint, device=args.device))
     overrides = {} if args.cfg_scale is None else {"cfg_scale": args.cfg_scale}
@@ -60,8 +47,8 @@ def run(args: argparse.Namespace) -> int:
         bar.update(step - bar.n)
 
     try:
-        result = pipe.generate(args.text, control=control, length=length, seed=args.seed,
-                               num_samples=args.num_samples, preset=args.preset, steps=args.steps,
+        result = pipe.generate(inputs.text, control=inputs.control, length=inputs.length, seed=inputs.seed,
+                               num_samples=inputs.num_samples, preset=inputs.preset, steps=args.steps,
                                progress=progress, **overrides)
     finally:
         bar.close()

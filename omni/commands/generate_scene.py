@@ -19,7 +19,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     src.add_argument("--preset", default=None, help="a scene preset name (examples/scenes/<name>.json) or path")
     src.add_argument("--scene", type=Path, default=None, help="scene mesh (.glb / .gltf / .obj / .ply)")
     parser.add_argument("--text", default=None, help="prompt (with --scene)")
-    parser.add_argument("--control", type=Path, default=None, help="control JSON (with --scene; may hold constraints)")
+    parser.add_argument("--control", type=Path, default=None,
+                        help="control JSON (with --scene; may hold constraints) or a gallery preset file")
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--checkpoint", type=Path, default=None, help="checkpoint folder (default: the shipped model)")
     parser.add_argument("--random-init", choices=("tiny", "small"), default=None, help="an untrained model (tests)")
@@ -36,6 +37,7 @@ def run(args: argparse.Namespace) -> int:
     from omni.constraints import SCENE_TYPES, ConstraintSet
     from omni.control import ControlSpec
     from omni.pipeline import OmniControlPipeline
+    from omni.preset_file import load_control_or_preset
     from omni.scene import Scene
     from omni.scene_presets import load_scene_preset
 
@@ -54,14 +56,20 @@ def run(args: argparse.Namespace) -> int:
         kwargs.setdefault("seed", preset.seed)
         kwargs.setdefault("preset", preset.preset)
     else:
-        if args.text is None:
-            raise ValueError("--text: required with --scene")
+        spec, gallery = None, None
+        if args.control is not None:   # a control file, or a gallery preset file (its prompt and settings)
+            spec, gallery = load_control_or_preset(args.control)
+        if gallery is not None:
+            kwargs.setdefault("seed", gallery.seed)
+            kwargs.setdefault("preset", gallery.preset)
+            kwargs.setdefault("length", gallery.length)
+        text = args.text if args.text is not None else (gallery.prompt if gallery is not None else None)
+        if text is None:
+            raise ValueError("--text: required with --scene (or a preset file as --control)")
         scene = Scene.load(args.scene)
-        spec = ControlSpec.from_json(args.control) if args.control is not None else None
         if spec is not None and args.no_scene_terms:
             spec = ControlSpec(spec.joints, spec.length, spec.text, spec.meta,
                                tuple(c for c in spec.constraints if c.type not in SCENE_TYPES))
-        text = args.text
     pipe = (OmniControlPipeline.random_init(args.random_init, device=args.device) if args.random_init
             else OmniControlPipeline.from_pretrained(args.checkpoint, device=args.device))
     bar = tqdm(desc="denoising", unit="step")
