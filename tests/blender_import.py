@@ -5,6 +5,9 @@ OUT gets JSON: for each file, what was imported (armatures, bone / object names,
 frame range) and ``positions[file][frame][joint] = [x, y, z]`` in our frame (metres, y up),
 converted back from Blender's z-up world (Blender x, y, z = ours x, −z, y).
 Joints are looked up as pose bones of an armature first, then as objects named by the joint.
+For a skinned mesh, ``skin_centres[file][frame][group]`` is the mean of the deformed vertices
+weighted to each of ``SKIN_GROUPS`` (the rig's head and hand spheres, owned by those leaf joints
+alone), i.e. where Blender's own skinning puts them.
 """
 import json
 import sys
@@ -33,6 +36,9 @@ def _bvh_importer_py311_shim():
 JOINTS = ["pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2", "left_ankle",
           "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar", "right_collar", "head",
           "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist"]
+
+
+SKIN_GROUPS = ["head", "left_wrist", "right_wrist"]
 
 
 def ours(v):
@@ -65,6 +71,33 @@ def joint_positions(frames, first=0):
     return out
 
 
+def skin_centres(frames, first=0):
+    """Mean deformed vertex of each ``SKIN_GROUPS`` vertex group of every skinned mesh, per frame."""
+    meshes = [o for o in bpy.context.scene.objects
+              if o.type == "MESH" and any(m.type == "ARMATURE" for m in o.modifiers)]
+    out = {}
+    for f in frames:
+        bpy.context.scene.frame_set(first + f)
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        centres = {}
+        for obj in meshes:
+            groups = {g.index: g.name for g in obj.vertex_groups if g.name in SKIN_GROUPS}
+            evaluated = obj.evaluated_get(depsgraph)
+            mesh = evaluated.to_mesh()
+            sums = {}
+            for v_orig, v_eval in zip(obj.data.vertices, mesh.vertices):
+                for ge in v_orig.groups:
+                    if ge.group in groups and ge.weight > 0.999:
+                        acc = sums.setdefault(groups[ge.group], [0.0, 0.0, 0.0, 0])
+                        w = obj.matrix_world @ v_eval.co
+                        acc[0] += w[0]; acc[1] += w[1]; acc[2] += w[2]; acc[3] += 1
+            evaluated.to_mesh_clear()
+            for name, (x, y, z, n) in sums.items():
+                centres[name] = ours([x / n, y / n, z / n])
+        out[str(f)] = centres
+    return out
+
+
 def summary():
     arms = [o for o in bpy.context.scene.objects if o.type == "ARMATURE"]
     ranges = [list(a.frame_range) for a in bpy.data.actions]
@@ -81,7 +114,7 @@ def main():
     clear()
     bpy.ops.import_scene.gltf(filepath=glb)
     # glTF keys sit at t * fps; our clip starts at t = 0 → Blender frame 0.
-    result["glb"] = {**summary(), "positions": joint_positions(frames)}
+    result["glb"] = {**summary(), "positions": joint_positions(frames), "skin_centres": skin_centres(frames)}
     clear()
     _bvh_importer_py311_shim()
     bpy.ops.import_anim.bvh(filepath=bvh, frame_start=1, use_fps_scale=False, update_scene_fps=True,

@@ -1,5 +1,7 @@
 """The studio's downloads in a real importer: Blender (3.x, apt) reads the GLB and the BVH of a run
-and puts every joint where the studio generated it (≤ 1 cm), frame by frame.
+and puts every joint where the studio generated it (≤ 1 cm), frame by frame. The GLB is a rig:
+one armature of our 22 bones with a skinned body whose head and hands Blender's own skinning
+puts on the generated joints.
 
 Skipped only when Blender is not installed (``apt-get install -y blender``; scripts/test.sh
 installs it when it can).
@@ -51,7 +53,19 @@ def test_blender_imports_glb_and_bvh_where_the_joints_are(run_files, tmp_path) -
     assert bvh_info["fps"] == 20
     (rng,) = bvh_info["action_frame_ranges"]
     assert rng[1] - rng[0] == pytest.approx(len(joints) - 1, abs=1)   # one key per frame
-    for name, info in (("bvh", bvh_info), ("glb", result["glb"])):
+    glb_info = result["glb"]
+    (glb_arm,) = glb_info["armatures"]                                 # a rig, not 141 animated empties
+    assert sorted(glb_arm["bones"]) == sorted(JOINT_NAMES)
+    assert glb_info["meshes_skinned"] == 1
+    for rng in glb_info["action_frame_ranges"]:                      # the rig's, and each pulsing target's
+        assert rng == pytest.approx([0, len(joints) - 1], abs=1e-3)
+    for f in frames:
+        centres = glb_info["skin_centres"][str(f)]
+        assert set(centres) == {"head", "left_wrist", "right_wrist"}, centres
+        for joint, got in centres.items():
+            err = np.linalg.norm(np.array(got) - joints[f, JOINT_NAMES.index(joint)])
+            assert err < 0.01, f"skinned {joint} sphere at frame {f} is {err:.3f} m from the joint"
+    for name, info in (("bvh", bvh_info), ("glb", glb_info)):
         for f in frames:
             pos = info["positions"][str(f)]
             assert set(pos) == set(JOINT_NAMES), (name, f, sorted(set(JOINT_NAMES) - set(pos)))

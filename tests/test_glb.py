@@ -1,4 +1,5 @@
-"""GLB exporter: structure (pygltflib), animation timing, validation, Khronos validator."""
+"""GLB exporter: the skinned rig (pygltflib: skin, inverse bind matrices, channels, FK of the file),
+animation timing, validation, Khronos validator."""
 from __future__ import annotations
 
 import json
@@ -49,7 +50,42 @@ def _targets(T: int) -> tuple[np.ndarray, np.ndarray]:
     return target, mask
 
 
-def test_structure_and_duration(tmp_path: Path) -> None:
+def _read(gl: pygltflib.GLTF2, acc_i: int) -> np.ndarray:
+    """An accessor's data as (count, components) (float32, or the integer type it stores)."""
+    acc = gl.accessors[acc_i]
+    view = gl.bufferViews[acc.bufferView]
+    n = {"SCALAR": 1, "VEC3": 3, "VEC4": 4, "MAT4": 16}[acc.type]
+    dtype = {pygltflib.FLOAT: np.float32, pygltflib.UNSIGNED_SHORT: np.uint16,
+             pygltflib.UNSIGNED_INT: np.uint32}[acc.componentType]
+    return np.frombuffer(gl.binary_blob(), dtype, acc.count * n, view.byteOffset).reshape(acc.count, n)
+
+
+def _quat_matrix(q: np.ndarray) -> np.ndarray:
+    """glTF quaternions (T, 4) as (x, y, z, w) -> rotation matrices (T, 3, 3)."""
+    x, y, z, w = q.T
+    return np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+                     2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+                     2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1).reshape(-1, 3, 3)
+
+
+def _joint_world(gl: pygltflib.GLTF2, T: int) -> np.ndarray:
+    """World 4x4 transforms (T, 22, 4, 4) of the joint nodes, by evaluating the file's own node
+    TRS and animation channels (one key per frame) down the hierarchy."""
+    names = [n.name for n in gl.nodes]
+    idx = {n: i for i, n in enumerate(names)}
+    (anim,) = gl.animations
+    track = {(c.target.node, c.target.path): _read(gl, anim.samplers[c.sampler].output) for c in anim.channels}
+    world = np.zeros((T, 22, 4, 4))
+    for j, name in enumerate(JOINT_NAMES):
+        node = gl.nodes[idx[name]]
+        local = np.tile(np.eye(4), (T, 1, 1))
+        local[:, :3, 3] = track.get((idx[name], "translation"), np.array([node.translation or [0, 0, 0]]))
+        local[:, :3, :3] = _quat_matrix(track.get((idx[name], "rotation"), np.array([node.rotation or [0, 0, 0, 1]])))
+        world[:, j] = local if j == 0 else world[:, PARENTS[j]] @ local
+    return world
+
+
+def test_rig_structure_and_duration(tmp_path: Path) -> None:
     T, fps = 40, 20
     joints = _motion(T)
     target, mask = _targets(T)
@@ -58,39 +94,78 @@ def test_structure_and_duration(tmp_path: Path) -> None:
     names = [n.name for n in gl.nodes]
     for name in JOINT_NAMES:
         assert names.count(name) == 1, name
-    # hierarchy follows PARENTS
+    # hierarchy follows PARENTS, under the OmniControl root
     idx = {n: i for i, n in enumerate(names)}
     for j in range(1, 22):
         assert idx[JOINT_NAMES[j]] in gl.nodes[idx[JOINT_NAMES[PARENTS[j]]]].children
-    assert sum(n.startswith("bone_") for n in names) == 21
+    assert idx["pelvis"] in gl.nodes[idx["OmniControl"]].children
+    assert not any(n.startswith("bone_") for n in names)     # no puppet of stretched cylinders any more
     assert sorted(n for n in names if n.startswith("target_")) == sorted(
         ["target_pelvis_f10", "target_right_wrist_f30", "target_head_f39"])
     assert "floor" in names
+    # The skin: 22 joints in JOINT_NAMES order, the pelvis as skeleton root, on a root-level body node.
+    (skin,) = gl.skins
+    assert skin.joints == [idx[n] for n in JOINT_NAMES] and skin.skeleton == idx["pelvis"]
+    body = gl.nodes[idx["body"]]
+    assert body.skin == 0 and idx["body"] in gl.scenes[0].nodes
+    assert {"JOINTS_0", "WEIGHTS_0"} <= {k for k, v in vars(gl.meshes[body.mesh].primitives[0].attributes).items()
+                                        if v is not None}
+    for prim in gl.meshes[body.mesh].primitives:
+        w = _read(gl, prim.attributes.WEIGHTS_0)
+        np.testing.assert_allclose(w.sum(1), 1.0, atol=1e-6)
+        assert _read(gl, prim.attributes.JOINTS_0).max() < 22
+    # Channels: a rotation on every joint, a translation on the pelvis (+ bones that change length).
     (anim,) = gl.animations
-    paths = {(c.target.node, c.target.path) for c in anim.channels}
-    for name in JOINT_NAMES:
-        assert (idx[name], "translation") in paths
-    assert any(p == "rotation" for _, p in paths) and any(p == "scale" for _, p in paths)
+    paths = [(names[c.target.node], c.target.path) for c in anim.channels]
+    assert sorted(n for n, p in paths if p == "rotation") == sorted(JOINT_NAMES)
+    assert ("pelvis", "translation") in paths
+    assert any(p == "scale" and n.startswith("target_") for n, p in paths)   # markers pulse
     t_acc = gl.accessors[anim.samplers[0].input]
     assert t_acc.count == T
     assert t_acc.max[0] == pytest.approx((T - 1) / fps)
-    # The animated translations reproduce the world joint positions through the hierarchy.
-    blob = gl.binary_blob()
-    def read(acc_i: int) -> np.ndarray:
-        acc = gl.accessors[acc_i]; view = gl.bufferViews[acc.bufferView]
-        n = {"SCALAR": 1, "VEC3": 3, "VEC4": 4}[acc.type]
-        return np.frombuffer(blob, np.float32, acc.count * n, view.byteOffset).reshape(acc.count, n)
-    local = {}
-    for c in anim.channels:
-        if c.target.path == "translation" and names[c.target.node] in JOINT_NAMES:
-            local[names[c.target.node]] = read(anim.samplers[c.sampler].output)
-    world = np.zeros_like(joints)
-    for j, name in enumerate(JOINT_NAMES):
-        world[:, j] = local[name] + (world[:, PARENTS[j]] if j else 0)
-    np.testing.assert_allclose(world, joints, atol=1e-5)
+    # The rotations + translations reproduce the world joint positions through the hierarchy.
+    world = _joint_world(gl, T)
+    np.testing.assert_allclose(world[:, :, :3, 3], joints, atol=1e-4)
+    # Bind pose: IBM_j inverts joint j's rest world transform; skinning moves bind[j] onto joint j.
+    ibm = _read(gl, skin.inverseBindMatrices).reshape(22, 4, 4).transpose(0, 2, 1)   # column-major
+    rest = gl.nodes[idx["pelvis"]]
+    assert rest.rotation in (None, [0.0, 0.0, 0.0, 1.0])
+    bind = -ibm[:, :3, 3]
+    assert bind[:, 1].min() == pytest.approx(0.0, abs=1e-6)        # bind pose stands on the floor
+    skinned = np.einsum("tjab,jbc,jc->tja", world, ibm, np.concatenate([bind, np.ones((22, 1))], 1))
+    np.testing.assert_allclose(skinned[..., :3], joints, atol=1e-4)
     # The y-only marker keeps the joint's own x/z at that frame and the target's y.
     node = gl.nodes[idx["target_right_wrist_f30"]]
     np.testing.assert_allclose(node.translation, [joints[30, 21, 0], 1.4, joints[30, 21, 2]], atol=1e-6)
+
+
+def test_rigid_motion_animates_rotations_only(tmp_path: Path) -> None:
+    """A take with rigid bones needs no translation but the root's: a rig that retargets."""
+    from omni.io.bvh_writer import solve_pose
+
+    loose = _motion(30)
+    pose = solve_pose(loose)
+    # Rebuild the take from its own rotations on the fixed rest skeleton: every bone rigid.
+    joints = np.zeros_like(loose, dtype=np.float64)
+    rot = np.zeros((30, 22, 3, 3))
+    for j in range(22):
+        rot[:, j] = pose.local_rot[j] if j == 0 else rot[:, PARENTS[j]] @ pose.local_rot[j]
+        joints[:, j] = loose[:, 0] if j == 0 else joints[:, PARENTS[j]] + rot[:, PARENTS[j]] @ pose.offsets[j]
+    gl = pygltflib.GLTF2().load(str(write_glb(tmp_path / "r.glb", joints.astype(np.float32), floor=False)))
+    names = [n.name for n in gl.nodes]
+    (anim,) = gl.animations
+    assert [names[c.target.node] for c in anim.channels if c.target.path == "translation"] == ["pelvis"]
+    assert "floor" not in names and not any(n.startswith("target_") for n in names)
+    np.testing.assert_allclose(_joint_world(gl, 30)[:, :, :3, 3], joints, atol=1e-4)
+
+
+def test_collinear_branching_pose_still_exports(tmp_path: Path) -> None:
+    """Hips and spine on one vertical line (a synthetic pose): the twist is undetermined, not an error."""
+    joints = np.zeros((12, 22, 3), np.float32)
+    joints[..., 1] = np.linspace(0.1, 1.6, 22)
+    joints[..., 2] = np.linspace(0, 1, 12)[:, None]
+    gl = pygltflib.GLTF2().load(str(write_glb(tmp_path / "v.glb", joints)))
+    np.testing.assert_allclose(_joint_world(gl, 12)[:, :, :3, 3], joints, atol=1e-4)
 
 
 def test_bad_input_raises(tmp_path: Path) -> None:
@@ -105,6 +180,9 @@ def test_bad_input_raises(tmp_path: Path) -> None:
         write_glb(tmp_path / "a.glb", _motion(5), np.zeros((4, 22, 3)))
     with pytest.raises(ValueError, match="fps"):
         write_glb(tmp_path / "a.glb", _motion(5), fps=0)
+    stuck = _motion(5); stuck[3, 4] = stuck[3, 1]                      # a knee on its hip: no bone to rotate
+    with pytest.raises(ValueError, match="left_knee coincides with its parent left_hip at frame 3"):
+        write_glb(tmp_path / "a.glb", stuck)
     assert not (tmp_path / "a.glb").exists()  # nothing half-written
     with pytest.raises(ValueError, match="joints must have shape"):
         write_npy(tmp_path / "a.npy", np.zeros((3, 4)))
@@ -121,7 +199,7 @@ def test_npy_roundtrip(tmp_path: Path) -> None:
 @pytest.mark.parametrize("with_targets", [False, True])
 def test_khronos_validator_no_errors(tmp_path: Path, with_targets: bool) -> None:
     joints = _motion(60)
-    # A frame where a bone points straight down exercises the half-turn quaternion branch.
+    # A frame where a bone points straight down exercises the half-turn rotation of the solve.
     joints[5, 21] = joints[5, 19] - [0, 0.25, 0]
     args = _targets(60) if with_targets else (None, None)
     path = write_glb(tmp_path / "m.glb", joints, *args)

@@ -1,25 +1,29 @@
-"""Animated GLB (binary glTF 2.0) export of a skeleton motion with its control targets.
+"""Animated GLB (binary glTF 2.0) export of a skeleton motion as a skinned rig, with its control targets.
 
 Scene layout (all names are stable, tests and the studio rely on them):
 
-- ``OmniControl`` — the scene root node.
-- one node per joint, named by ``skeleton.JOINT_NAMES``, nested following ``skeleton.PARENTS``.
-  Joint nodes carry only an animated *translation* (the offset from the parent joint; the
-  pelvis' is its world position), so the hierarchy is exact without any rotations. Each joint
-  node shows a small sphere coloured by body side.
-- one bone node per parent→child pair, named ``bone_<parent>__<child>``, directly under the
-  root. A bone is a unit cylinder along +Y whose translation (midpoint), rotation (+Y → bone
-  direction) and scale ((1, length, 1)) are animated, so it stretches between the joints.
-- one marker node per control keyframe, named ``target_<joint>_f<frame>``: a static sphere at
-  the target position (free axes take the generated joint's value at that frame), whose scale
-  pulses around its keyframe (scale animation) so the viewer sees *when* it applies.
-- ``floor``: a quad at y = 0 covering the motion's footprint plus a margin.
-- ``scene_<part>`` (optional, ``scene=``): static meshes of a scene (:mod:`omni.scene`), one
-  node and material per part, so the motion is shown in its room / doorway / stairs.
+- ``OmniControl`` — a scene root node holding the rig and the optional overlays:
+  - one joint node per joint, named by ``skeleton.JOINT_NAMES``, nested following
+    ``skeleton.PARENTS`` (the pelvis under ``OmniControl``). Their rest pose (every rotation
+    identity) is the rig's bind pose: the rest skeleton of :func:`omni.io.bvh_writer.solve_pose`
+    (the BVH export's, so both files carry the same bones) standing on y = 0. The animation
+    gives every joint a *rotation* channel and the pelvis a *translation* channel; a joint whose
+    bone length is not constant over the take (generated motions are not perfectly rigid) also
+    gets a translation channel, so every joint lands where it was generated.
+  - one marker node per control keyframe, named ``target_<joint>_f<frame>`` (optional): a static
+    sphere at the target position (free axes take the generated joint's value at that frame),
+    whose scale pulses around its keyframe (scale animation) so the viewer sees *when* it applies.
+  - ``floor`` (optional): a quad at y = 0 covering the motion's footprint plus a margin.
+  - ``scene_<part>`` (optional, ``scene=``): static meshes of a scene (:mod:`omni.scene`), one
+    node and material per part, so the motion is shown in its room / doorway / stairs.
+- ``body`` — a second scene root (glTF ignores a skinned mesh's own transform, so it sits at
+  the root): the capsule body of :mod:`omni.export.body_mesh` skinned to the 22 joints
+  (skin ``skeleton``, inverse bind matrices), one primitive per body side.
 
 Animation duration: the clip has ``T`` keyframes at ``t_i = i / fps``, so it lasts
 ``(T − 1) / fps`` seconds (the time of the last frame). Materials are PBR metallic-roughness.
-The file passes the Khronos glTF validator with no errors (tests/test_glb.py).
+The file passes the Khronos glTF validator with no errors or warnings (tests/test_glb.py);
+Blender imports it as one armature of 22 bones (tests/test_blender.py).
 """
 from __future__ import annotations
 
@@ -32,6 +36,8 @@ from pathlib import Path
 import numpy as np
 import pygltflib as g
 
+from omni.export.body_mesh import bind_positions, capsule_body
+from omni.io.bvh_writer import solve_pose
 from omni.motion.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS
 
 _FLOAT = g.FLOAT
@@ -43,7 +49,6 @@ _PULSE_FRAMES = 4
 _MAX_ANIMATED_MARKERS = 400
 
 _COLORS: dict[str, tuple[float, float, float, float]] = {
-    "bone": (0.80, 0.82, 0.86, 1.0),
     "center": (0.95, 0.77, 0.30, 1.0),
     "left": (0.26, 0.55, 0.95, 1.0),
     "right": (0.93, 0.33, 0.33, 1.0),
@@ -82,7 +87,9 @@ def _check_array(name: str, value: np.ndarray | None, frames: int | None) -> np.
     return arr
 
 
-def _validate(joints, target, target_mask, fps) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+def validate_motion_inputs(joints, target, target_mask, fps) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """Checked float32 joints (T >= 2, 22, 3), target (T, 22, 3) | None, mask (T, 22, 3) bool | None;
+    ValueError naming the field otherwise. A target without a mask: its finite non-zero rows."""
     j = _check_array("joints", joints, None)
     if j.shape[0] < 2:
         raise ValueError(f"joints needs at least 2 frames for an animation, got {j.shape[0]}")
@@ -123,26 +130,18 @@ def _uv_sphere(radius: float, rings: int = 8, segments: int = 12) -> tuple[np.nd
     return (normals * radius).astype(np.float32), normals.astype(np.float32), np.array(idx, np.uint16)
 
 
-def _cylinder(radius: float, segments: int = 12) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Open unit cylinder along +Y centred at the origin (height 1), with side normals."""
-    ang = np.linspace(0, 2 * np.pi, segments, endpoint=False)
-    ring = np.stack([np.cos(ang), np.zeros_like(ang), np.sin(ang)], -1)
-    pos = np.concatenate([ring * radius + [0, -0.5, 0], ring * radius + [0, 0.5, 0]]).astype(np.float32)
-    nrm = np.concatenate([ring, ring]).astype(np.float32)
-    idx = []
-    for s in range(segments):
-        n = (s + 1) % segments
-        idx += [s, segments + s, n, n, segments + s, segments + n]
-    return pos, nrm, np.array(idx, np.uint16)
+def _quaternions(rot: np.ndarray) -> np.ndarray:
+    """Rotation matrices (T, 3, 3) -> glTF unit quaternions (T, 4) as (x, y, z, w).
 
+    Consecutive quaternions are kept in one hemisphere (q and −q are the same rotation), so a
+    viewer's slerp between keys never takes the long way round.
+    """
+    from scipy.spatial.transform import Rotation
 
-def _quat_from_y(d: np.ndarray) -> np.ndarray:
-    """Unit quaternions (x, y, z, w) rotating +Y onto the unit directions ``d`` (..., 3)."""
-    y = np.array([0.0, 1.0, 0.0])
-    w = 1.0 + d @ y
-    q = np.concatenate([np.cross(np.broadcast_to(y, d.shape), d), w[..., None]], -1)
-    flip = w < 1e-6  # d ≈ −Y: any half-turn about a horizontal axis works
-    q[flip] = [1.0, 0.0, 0.0, 0.0]
+    q = Rotation.from_matrix(rot).as_quat()  # scipy's order is scalar-last, like glTF
+    for t in range(1, len(q)):
+        if q[t] @ q[t - 1] < 0:
+            q[t] = -q[t]
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
@@ -194,10 +193,6 @@ class _Builder:
         return len(self.gltf.nodes) - 1
 
 
-def _side(name: str) -> str:
-    return "left" if name.startswith("left_") else "right" if name.startswith("right_") else "center"
-
-
 def _add_scene(b: _Builder, parts: Sequence[tuple], root_children: list[int]) -> None:
     """Static scene meshes ``(name, positions (V, 3), normals (V, 3), indices (K,) uint32, rgba)``."""
     for name, pos, nrm, idx, rgba in parts:
@@ -226,18 +221,12 @@ def build_gltf(joints: np.ndarray, target: np.ndarray | None = None, target_mask
     joints (T, 22, 3) metres; target (T, 22, 3) metres; target_mask (T, 22, 3) bool;
     scene: ``omni.scene.Scene.glb_parts()`` (or a Scene) merged in as static meshes.
     """
-    joints, target, target_mask = _validate(joints, target, target_mask, fps)
+    joints, target, target_mask = validate_motion_inputs(joints, target, target_mask, fps)
     if scene is not None and hasattr(scene, "glb_parts"):
         scene = scene.glb_parts()
     T = joints.shape[0]
     b = _Builder()
     mats = {k: b.material(k) for k in _COLORS}
-    sphere = b.geometry(*_uv_sphere(0.035))
-    marker = b.geometry(*_uv_sphere(0.055))
-    cyl = b.geometry(*_cylinder(0.022))
-    joint_mesh = {s: b.mesh(f"joint_{s}", sphere, mats[s]) for s in ("center", "left", "right")}
-    bone_mesh = b.mesh("bone", cyl, mats["bone"])
-    marker_mesh = b.mesh("target", marker, mats["target"])
 
     times = b.accessor(np.arange(T, dtype=np.float32) / np.float32(fps), g.SCALAR, minmax=True)
     anim = g.Animation(name="motion", channels=[], samplers=[])
@@ -248,38 +237,43 @@ def build_gltf(joints: np.ndarray, target: np.ndarray | None = None, target_mask
         anim.channels.append(g.AnimationChannel(sampler=len(anim.samplers) - 1,
                                                 target=g.AnimationChannelTarget(node=node, path=path)))
 
-    # Joint hierarchy: local translation = offset from the parent joint (pelvis: world position).
-    local = joints.copy()
-    parents = np.array(PARENTS)
-    local[:, 1:] -= joints[:, parents[1:]]
+    # The rig: the BVH writer's rotation solve on one rest skeleton; the node rest pose is the bind pose.
+    pose = solve_pose(joints)
+    bind = bind_positions(pose.offsets)                        # (22, 3) joint positions, feet on y = 0
     joint_nodes = []
     for j, name in enumerate(JOINT_NAMES):
-        n = b.node(name=name, mesh=joint_mesh[_side(name)], translation=local[0, j].tolist(), children=[])
+        rest = bind[0] if j == 0 else pose.offsets[j]
+        n = b.node(name=name, translation=rest.tolist(), children=[])
         joint_nodes.append(n)
-        animate(n, "translation", local[:, j])
+        animate(n, "rotation", _quaternions(pose.local_rot[j]))
+        if pose.needs_pos[j]:                                  # the root, and bones that change length
+            animate(n, "translation", pose.local_t[:, j])
     for j in range(1, NUM_JOINTS):
         b.gltf.nodes[joint_nodes[PARENTS[j]]].children.append(joint_nodes[j])
     root_children = [joint_nodes[0]]
 
-    # Bones: world-space TRS per frame between parent and child.
-    for j in range(1, NUM_JOINTS):
-        p = PARENTS[j]
-        vec = (joints[:, j] - joints[:, p]).astype(np.float64)
-        length = np.linalg.norm(vec, axis=-1)
-        direction = np.where(length[:, None] > 1e-6, vec / np.maximum(length, 1e-9)[:, None], [0.0, 1.0, 0.0])
-        mid = (joints[:, j] + joints[:, p]) / 2
-        rot = _quat_from_y(direction)
-        scale = np.stack([np.ones(T), np.maximum(length, 1e-4), np.ones(T)], -1)
-        n = b.node(name=f"bone_{JOINT_NAMES[p]}__{JOINT_NAMES[j]}", mesh=bone_mesh,
-                   translation=mid[0].tolist(), rotation=rot[0].tolist(), scale=scale[0].tolist())
-        root_children.append(n)
-        animate(n, "translation", mid)
-        animate(n, "rotation", rot)
-        animate(n, "scale", scale)
+    # Inverse bind matrices: the bind pose has no rotations, so each is a translation by −bind[j]
+    # (column-major 4x4, as glTF stores matrices).
+    ibm = np.tile(np.eye(4, dtype=np.float32), (NUM_JOINTS, 1, 1))
+    ibm[:, :3, 3] = -bind
+    ibm_acc = b.accessor(np.ascontiguousarray(ibm.transpose(0, 2, 1)).reshape(NUM_JOINTS, 16), g.MAT4)
+    b.gltf.skins.append(g.Skin(name="omni_rig", joints=joint_nodes, skeleton=joint_nodes[0],
+                               inverseBindMatrices=ibm_acc))
+    primitives = []
+    for part in capsule_body(bind):
+        attrs = g.Attributes(POSITION=b.accessor(part.positions, g.VEC3, g.ARRAY_BUFFER, minmax=True),
+                             NORMAL=b.accessor(part.normals, g.VEC3, g.ARRAY_BUFFER),
+                             JOINTS_0=b.accessor(part.joints, g.VEC4, g.ARRAY_BUFFER),
+                             WEIGHTS_0=b.accessor(part.weights, g.VEC4, g.ARRAY_BUFFER))
+        indices = b.accessor(part.indices, g.SCALAR, g.ELEMENT_ARRAY_BUFFER, minmax=True)
+        primitives.append(g.Primitive(attributes=attrs, indices=indices, material=mats[part.side]))
+    b.gltf.meshes.append(g.Mesh(name="body", primitives=primitives))
+    body = b.node(name="body", mesh=len(b.gltf.meshes) - 1, skin=0)
 
     # Control targets as markers; free axes follow the generated joint at that frame.
-    if target_mask is not None:
+    if target_mask is not None and target_mask.any():
         keys = np.argwhere(target_mask.any(-1))  # (K, 2): frame, joint
+        marker_mesh = b.mesh("target", b.geometry(*_uv_sphere(0.055)), mats["target"])
         pulse = len(keys) <= _MAX_ANIMATED_MARKERS
         frames = np.arange(T)
         for f, j in keys:
@@ -308,7 +302,7 @@ def build_gltf(joints: np.ndarray, target: np.ndarray | None = None, target_mask
 
     root = b.node(name="OmniControl", children=root_children)
     b.gltf.animations.append(anim)
-    b.gltf.scenes.append(g.Scene(name="motion", nodes=[root]))
+    b.gltf.scenes.append(g.Scene(name="motion", nodes=[root, body]))
     b.gltf.scene = 0
     b.gltf.buffers.append(g.Buffer(byteLength=len(b.blob)))
     b.gltf.set_binary_blob(bytes(b.blob))
@@ -318,7 +312,7 @@ def build_gltf(joints: np.ndarray, target: np.ndarray | None = None, target_mask
 def write_glb(path: str | os.PathLike, joints: np.ndarray, target: np.ndarray | None = None,
               target_mask: np.ndarray | None = None, fps: float = 20, floor: bool = True,
               scene: Sequence[tuple] | None = None) -> Path:
-    """Write an animated GLB of ``joints`` (T, 22, 3) metres, atomically; returns the path.
+    """Write the animated GLB rig of ``joints`` (T, 22, 3) metres, atomically; returns the path.
 
     target / target_mask (T, 22, 3): control targets and which axes are constrained; the
     markers appear at keyframes (any axis masked). Duration = (T − 1) / fps seconds.

@@ -9,6 +9,7 @@ from __future__ import annotations
 import gzip
 import os
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -69,15 +70,54 @@ def write_bvh(path: str | os.PathLike, joints: np.ndarray, fps: float = 20) -> P
     return path
 
 
-def _solve_bvh_pose(joints: np.ndarray) -> tuple[np.ndarray, list[tuple[str, ...]], np.ndarray, np.ndarray]:
-    """Inverse kinematics for a BVH tree (one rotation per joint moves all its children).
+@dataclass(frozen=True)
+class PoseSolve:
+    """One rest skeleton plus per-frame joint rotations that reproduce a 22-joint motion.
 
-    joints (T, 22, 3) -> offsets (22, 3), channels per joint, motion (T, C) [degrees / metres],
-    end-site offsets (22, 3) (zero for non-leaves).
+    Forward kinematics: ``world_rot[j] = world_rot[parent] @ local_rot[j]`` and
+    ``pos[c] = pos[parent] + world_rot[parent] @ local_t[c]`` (``local_t[:, 0]`` is the root's
+    world position). ``local_t[:, c] == offsets[c]`` for a rigid bone; ``needs_pos[c]`` marks the
+    bones where it is not (their translation must be animated too). The rest pose (all
+    rotations identity) places joint ``c`` at the sum of ``offsets`` along its chain.
+
+    Shapes: offsets (22, 3) m, local_rot (22, T, 3, 3), local_t (T, 22, 3) m, needs_pos (22,)
+    bool (always true for the root), end_sites (22, 3) m (zero for non-leaves).
+    """
+    offsets: np.ndarray
+    local_rot: np.ndarray
+    local_t: np.ndarray
+    needs_pos: np.ndarray
+    end_sites: np.ndarray
+
+
+def _solve_bvh_pose(joints: np.ndarray) -> tuple[np.ndarray, list[tuple[str, ...]], np.ndarray, np.ndarray]:
+    """BVH channels of :func:`solve_pose`: joints (T, 22, 3) -> offsets (22, 3), channels per
+    joint, motion (T, C) [degrees / metres], end-site offsets (22, 3) (zero for non-leaves)."""
+    from omni.motion import skeleton as sk
+
+    pose = solve_pose(joints)
+    channels: list[tuple[str, ...]] = []
+    columns: list[np.ndarray] = []
+    for j in range(sk.NUM_JOINTS):
+        chans = (_POS_CHANNELS if pose.needs_pos[j] else ()) + _WRITE_ORDER
+        channels.append(chans)
+        if pose.needs_pos[j]:
+            columns.append(pose.local_t[:, j])
+        columns.append(np.rad2deg(_matrix_to_zxy(pose.local_rot[j])))
+    return pose.offsets, channels, np.concatenate(columns, axis=1), pose.end_sites
+
+
+def solve_pose(joints: np.ndarray) -> PoseSolve:
+    """Inverse kinematics on the 22-joint tree (one rotation per joint moves all its children).
+
+    joints (T, 22, 3) world positions in metres (finite; no bone of zero length, else
+    ValueError) -> :class:`PoseSolve`. Shared by the BVH writer and the GLB rig
+    (``omni.export.glb``), so both files carry the same skeleton and rotations.
     """
     from omni.motion import skeleton as sk
     from omni.motion.quaternion import qbetween_np, quat_to_matrix_np
 
+    joints = np.asarray(joints, dtype=np.float64)
     n, parents = len(joints), np.array(sk.PARENTS)
     children = [[c for c in range(sk.NUM_JOINTS) if parents[c] == j] for j in range(sk.NUM_JOINTS)]
     bones = joints - joints[:, np.maximum(parents, 0)]  # (T, 22, 3); row 0 unused
@@ -117,20 +157,12 @@ def _solve_bvh_pose(joints: np.ndarray) -> tuple[np.ndarray, list[tuple[str, ...
         local_t[:, c] = np.einsum("tba,tb->ta", world[parents[c]], bones[:, c])
         needs_pos[c] = np.abs(local_t[:, c] - offsets[c]).max() > _RIGID_TOL
     local_t[:, 0] = joints[:, 0]
-    channels: list[tuple[str, ...]] = []
-    columns: list[np.ndarray] = []
-    for j in range(sk.NUM_JOINTS):
-        chans = (_POS_CHANNELS if needs_pos[j] else ()) + _WRITE_ORDER
-        channels.append(chans)
-        if needs_pos[j]:
-            columns.append(local_t[:, j])
-        columns.append(np.rad2deg(_matrix_to_zxy(local[j])))
     end_sites = np.zeros((sk.NUM_JOINTS, 3))
     for j in range(sk.NUM_JOINTS):
         if not children[j]:
             # The tip of a leaf bone: half its length further along its rest direction.
             end_sites[j] = sk.RAW_OFFSETS[j] * 0.5 * lengths[:, j].mean()
-    return offsets, channels, np.concatenate(columns, axis=1), end_sites
+    return PoseSolve(offsets, local, local_t, needs_pos, end_sites)
 
 
 def _branch_frame(bones: np.ndarray, kids: list[int], raw: np.ndarray) -> np.ndarray:
@@ -143,8 +175,15 @@ def _branch_frame(bones: np.ndarray, kids: list[int], raw: np.ndarray) -> np.nda
     across = bones[:, left] - bones[:, right]
     x = across - (across * y).sum(-1, keepdims=True) * y
     norm = np.linalg.norm(x, axis=-1, keepdims=True)
-    if (norm < 1e-9).any():
-        raise ValueError("joints: the left and right children of a branching joint are collinear with its spine child")
+    degenerate = norm[:, 0] < 1e-9
+    if degenerate.any():
+        # Left and right children on the spine's line (synthetic or collapsed poses): the twist about
+        # the spine is undetermined, so take the world x axis (z when the spine lies along x) made
+        # orthogonal to y. The children's offsets still come out of this frame, so FK stays exact.
+        fallback = np.where(np.abs(y[:, :1]) > 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])
+        f = fallback - (fallback * y).sum(-1, keepdims=True) * y
+        x = np.where(degenerate[:, None], f, x)
+        norm = np.linalg.norm(x, axis=-1, keepdims=True)
     x = x / norm
     z = np.cross(x, y)
     return np.stack([x, y, z], axis=-1)
