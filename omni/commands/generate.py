@@ -1,4 +1,5 @@
-"""``python -m omni generate``: text (+ control JSON) → sample_<i>.npy / .bvh / .glb, control.json, metrics.json.
+"""``python -m omni generate``: text (+ control JSON) → sample_<i>.npy / .bvh / .glb / .mp4 / .gif, control.json,
+metrics.json.
 
 ``--control`` takes a control file or a gallery preset file (``examples/*.json``: prompt + control +
 settings, see :mod:`omni.preset_file`); flags given on the command line win over the preset's.
@@ -24,6 +25,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cfg-scale", type=float, default=None, help="classifier-free guidance scale")
     parser.add_argument("--device", default=None, help="cpu / cuda (default: auto)")
     parser.add_argument("--no-glb", action="store_true", help="skip the GLB files")
+    parser.add_argument("--no-video", action="store_true", help="skip the MP4 / GIF renders (about 2 s per sample)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -52,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
                                progress=progress, **overrides)
     finally:
         bar.close()
-    write_outputs(result, args.out, glb=not args.no_glb)
+    write_outputs(result, args.out, glb=not args.no_glb, video=not args.no_video)
     for i, m in enumerate(result.metrics):
         err = "n/a" if m["mean_error_m"] is None else f"{m['mean_error_m'] * 100:.2f} cm"
         print(f"sample {i}: mean keyframe error {err}, foot skating {m['foot_skating_ratio']:.3f}")
@@ -60,8 +62,11 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def write_outputs(result, out: Path, glb: bool = True) -> list[Path]:
-    """Write every sample of a GenerationResult into ``out``; returns the files written."""
+def write_outputs(result, out: Path, glb: bool = True, video: bool = False) -> list[Path]:
+    """Write every sample of a GenerationResult into ``out``; returns the files written.
+
+    video: also render ``sample_<i>.mp4`` and ``.gif`` (:mod:`omni.export.video`), with a progress bar.
+    """
     from omni.io.bvh import write_bvh
 
     out = Path(out)
@@ -78,6 +83,16 @@ def write_outputs(result, out: Path, glb: bool = True) -> list[Path]:
             mask = result.target_mask if result.target_mask.any() else None
             written.append(write_glb(out / f"sample_{i}.glb", joints, target=result.target if mask is not None else None,
                                      target_mask=mask, fps=result.fps))
+    if video:
+        from tqdm import tqdm
+
+        from omni.export.video import write_videos
+
+        mask = result.target_mask if result.target_mask.any() else None
+        for i in tqdm(range(len(result.joints)), desc="video", unit="sample"):
+            written += write_videos(result.joints[i], result.target if mask is not None else None, mask,
+                                    fps=result.fps, mp4=out / f"sample_{i}.mp4", gif=out / f"sample_{i}.gif",
+                                    title=result.text or None)
     control = result.control.to_dict() if result.control is not None else {"length": result.length, "joints": {}}
     (out / "control.json").write_text(json.dumps(control, indent=2))
     (out / "metrics.json").write_text(result.to_json())

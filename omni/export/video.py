@@ -1,0 +1,245 @@
+"""MP4 / GIF of a motion, rendered on the server without a browser or a GPU.
+
+Each frame is drawn with Pillow (2x supersampled, then downscaled for smooth lines): a floor grid
+at y = 0, the skeleton's shadow, the trail of the controlled joints (the pelvis without control)
+up to the current frame, the control targets (a ring; a filled dot around its keyframe) and the
+stick skeleton coloured by body side, through one fixed perspective camera that frames the whole
+take. Pillow drawing keeps a 6 s take around a second on one core, where a matplotlib 3D figure
+per frame would take ten times longer.
+
+MP4: H.264 (yuv420p, playable in browsers and phones) through the ffmpeg binary that the
+``imageio-ffmpeg`` wheel ships; T frames at ``fps`` last ``T / fps`` seconds. GIF: Pillow, one
+shared palette, ``1000 / fps`` ms per frame, looping. ``write_videos`` renders once for both;
+every file is written atomically.
+"""
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+from omni.export.body_mesh import side_of
+from omni.export.glb import atomic_path, validate_motion_inputs
+from omni.motion.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS
+
+_SS = 2                       # supersampling factor: lines are drawn at 2x and box-filtered down
+_FOV_DEG = 40.0
+_AZIMUTH_DEG = 35.0           # camera to the front-right of the start pose (HumanML3D faces +z)
+_ELEVATION_DEG = 22.0
+_GRID_STEP_M = 0.5
+_PULSE_FRAMES = 4             # a target is drawn filled this many frames around its keyframe (as the GLB)
+_COLORS = {                   # RGB, the studio's dark theme and the GLB's materials
+    "background": (15, 23, 41), "grid": (58, 68, 88), "shadow": (9, 14, 26),
+    "center": (242, 196, 77), "left": (66, 140, 242), "right": (237, 84, 84), "target": (51, 217, 115),
+    "text": (226, 232, 240),
+}
+# Trails, one colour per controlled joint, apart from the body's three colours and the targets' green.
+TRAIL_COLORS = [(34, 211, 238), (244, 114, 182), (251, 146, 60), (190, 242, 100), (167, 139, 250), (241, 245, 249)]
+
+
+@dataclass(frozen=True)
+class _Camera:
+    """A pinhole camera: ``project`` maps world points (..., 3) to pixels (..., 2) and depth (...)."""
+    eye: np.ndarray
+    right: np.ndarray
+    up: np.ndarray
+    forward: np.ndarray
+    focal: float
+    centre: tuple[float, float]
+
+    def project(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        d = pts - self.eye
+        depth = np.maximum(d @ self.forward, 1e-3)   # the fit keeps everything in front; never divide by 0
+        u = self.centre[0] + self.focal * (d @ self.right) / depth
+        v = self.centre[1] - self.focal * (d @ self.up) / depth
+        return np.stack([u, v], -1), depth
+
+
+def _fit_camera(points: np.ndarray, width: int, height: int) -> _Camera:
+    """The nearest camera from the front-right, slightly above, that sees every point (N, 3)."""
+    lo, hi = points.min(0), points.max(0)
+    centre = (lo + hi) / 2
+    az, el = np.deg2rad(_AZIMUTH_DEG), np.deg2rad(_ELEVATION_DEG)
+    back = np.array([np.sin(az) * np.cos(el), np.sin(el), np.cos(az) * np.cos(el)])
+    forward = -back
+    right = np.cross(forward, [0.0, 1.0, 0.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    tan_v = np.tan(np.deg2rad(_FOV_DEG) / 2)
+    tan_h = tan_v * width / height
+    rel = points - centre
+    # A point at (x, y, z) in camera axes around the centre is in view from distance d when
+    # |x| <= tan_h * (d + z) * margin (same for y): the smallest d that satisfies every point.
+    margin = 0.9
+    need = np.maximum(np.abs(rel @ right) / (tan_h * margin), np.abs(rel @ up) / (tan_v * margin)) - rel @ forward
+    dist = max(float(need.max()), 1.5)
+    focal = (height / 2) / tan_v
+    return _Camera(centre - forward * dist, right, up, forward, float(focal), (width / 2, height / 2))
+
+
+def _font(size: int) -> ImageFont.ImageFont:
+    try:
+        return ImageFont.load_default(size=size)
+    except (TypeError, OSError):   # a Pillow without FreeType: the small bitmap font
+        return ImageFont.load_default()
+
+
+def _check_size(width: int, height: int) -> None:
+    for name, v in (("width", width), ("height", height)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 64 <= v <= 1920 or v % 16:
+            raise ValueError(f"{name} must be a whole number of pixels in 64..1920 divisible by 16 "
+                             f"(H.264 macroblocks), got {v!r}")
+
+
+def render_frames(joints: np.ndarray, target: np.ndarray | None = None, target_mask: np.ndarray | None = None,
+                  fps: float = 20, width: int = 640, height: int = 480, title: str | None = None
+                  ) -> Iterator[np.ndarray]:
+    """Yield the video's frames, one per motion frame: (height, width, 3) uint8 RGB.
+
+    joints (T, 22, 3) metres, y up; target (T, 22, 3) metres and target_mask (T, 22, 3) bool as
+    for the GLB (free axes of a keyframe take the generated joint's value). ``title``: a caption
+    (the prompt), drawn on every frame. ValueError naming the field for bad input.
+    """
+    joints, target, target_mask = validate_motion_inputs(joints, target, target_mask, fps)
+    _check_size(width, height)
+    if title is not None and not isinstance(title, str):
+        raise ValueError(f"title must be text, got {type(title).__name__}")
+    T = joints.shape[0]
+    W, H = width * _SS, height * _SS
+    keys = np.argwhere(target_mask.any(-1)) if target_mask is not None else np.zeros((0, 2), int)  # (K, 2)
+    key_pos = np.array([np.where(target_mask[f, j], target[f, j], joints[f, j]) for f, j in keys]).reshape(-1, 3)
+    trail_joints = sorted(set(keys[:, 1].tolist())) or [0]
+
+    # The floor: a grid over the take's footprint (and the targets') plus a margin, snapped to the step.
+    foot = np.concatenate([joints[..., [0, 2]].reshape(-1, 2), key_pos[:, [0, 2]]])
+    lo = np.floor((foot.min(0) - 0.75) / _GRID_STEP_M) * _GRID_STEP_M
+    hi = np.ceil((foot.max(0) + 0.75) / _GRID_STEP_M) * _GRID_STEP_M
+    # The camera frames the body and the targets (the grid may run off the picture), and the
+    # floor under the body, so the figure is as large as a fixed camera allows.
+    body = np.concatenate([joints.reshape(-1, 3), key_pos])
+    ground = body.copy()
+    ground[:, 1] = 0.0
+    cam = _fit_camera(np.concatenate([body, ground]), W, H)
+
+    # Everything static is drawn once: background, grid, target rings.
+    base = Image.new("RGB", (W, H), _COLORS["background"])
+    draw = ImageDraw.Draw(base)
+    for x in np.arange(lo[0], hi[0] + 1e-6, _GRID_STEP_M):
+        (a, b), _ = cam.project(np.array([[x, 0.0, lo[1]], [x, 0.0, hi[1]]]))
+        draw.line([tuple(a), tuple(b)], fill=_COLORS["grid"], width=_SS)
+    for z in np.arange(lo[1], hi[1] + 1e-6, _GRID_STEP_M):
+        (a, b), _ = cam.project(np.array([[lo[0], 0.0, z], [hi[0], 0.0, z]]))
+        draw.line([tuple(a), tuple(b)], fill=_COLORS["grid"], width=_SS)
+    key_px, key_depth = cam.project(key_pos) if len(key_pos) else (np.zeros((0, 2)), np.zeros(0))
+    key_r = cam.focal * 0.055 / np.maximum(key_depth, 1e-3)        # the GLB's 5.5 cm marker, in pixels
+    for (u, v), r in zip(key_px, key_r):
+        draw.ellipse([u - r, v - r, u + r, v + r], outline=_COLORS["target"], width=2 * _SS)
+
+    px, depth = cam.project(joints.astype(np.float64))              # (T, 22, 2), (T, 22)
+    shadow = joints.astype(np.float64).copy()
+    shadow[..., 1] = 0.0
+    shadow_px, _ = cam.project(shadow)
+    bones = [(PARENTS[c], c) for c in range(1, NUM_JOINTS)]
+    bone_color = [_COLORS[side_of(JOINT_NAMES[c])] for _, c in bones]
+    joint_color = [_COLORS[side_of(n)] for n in JOINT_NAMES]
+    bone_width = max(1, int(round(cam.focal * 0.03 / float(np.median(depth)))))   # ~3 cm thick
+    font = _font(16 * _SS)
+
+    for t in range(T):
+        img = base.copy()
+        draw = ImageDraw.Draw(img)
+        for p, c in bones:
+            draw.line([tuple(shadow_px[t, p]), tuple(shadow_px[t, c])], fill=_COLORS["shadow"], width=bone_width)
+        for i, j in enumerate(trail_joints):
+            if t > 0:
+                draw.line([tuple(q) for q in px[: t + 1, j]], fill=TRAIL_COLORS[i % len(TRAIL_COLORS)],
+                          width=max(2 * _SS, bone_width * 2 // 3), joint="curve")
+        for (u, v), r, (f, _) in zip(key_px, key_r, keys):
+            if abs(t - f) <= _PULSE_FRAMES:
+                draw.ellipse([u - r, v - r, u + r, v + r], fill=_COLORS["target"])
+        # Far bones first, so the near side of the body is drawn over the far side.
+        order = np.argsort([-(depth[t, p] + depth[t, c]) for p, c in bones])
+        for k in order:
+            p, c = bones[k]
+            draw.line([tuple(px[t, p]), tuple(px[t, c])], fill=bone_color[k], width=bone_width)
+        r = bone_width * 0.75
+        for j in np.argsort(-depth[t]):
+            u, v = px[t, j]
+            draw.ellipse([u - r, v - r, u + r, v + r], fill=joint_color[j])
+        # A target's ring again on top while it applies: a met target sits on its joint and the
+        # body would hide it otherwise.
+        for (u, v), rk, (f, _) in zip(key_px, key_r, keys):
+            if abs(t - f) <= _PULSE_FRAMES:
+                draw.ellipse([u - rk, v - rk, u + rk, v + rk], outline=_COLORS["target"], width=2 * _SS)
+        caption = f"{t / fps:5.2f} s"
+        if title:
+            caption = f"{title[:80]}   {caption}"
+        draw.text((10 * _SS, 8 * _SS), caption, fill=_COLORS["text"], font=font)
+        yield np.asarray(img.reduce(_SS))
+
+
+def _encode_mp4(path: Path, frames: list[np.ndarray], fps: float) -> None:
+    import imageio_ffmpeg
+
+    height, width = frames[0].shape[:2]
+    # The temporary name ends in .tmp, so the container is named explicitly; faststart puts the
+    # index first so browsers start playing before the whole file arrived.
+    writer = imageio_ffmpeg.write_frames(
+        str(path), (width, height), fps=fps, codec="libx264", quality=None, ffmpeg_log_level="error",
+        output_params=["-crf", "23", "-preset", "veryfast", "-movflags", "+faststart", "-f", "mp4"])
+    writer.send(None)               # starts the ffmpeg process
+    try:
+        for frame in frames:
+            writer.send(frame)
+    finally:
+        writer.close()
+
+
+def _encode_gif(path: Path, frames: list[np.ndarray], fps: float) -> None:
+    height, width = frames[0].shape[:2]
+    small = (width * 3 // 4, height * 3 // 4)   # GIFs are for chat and slides: three quarters is plenty
+    images = [Image.fromarray(f).resize(small, Image.Resampling.BOX) for f in frames]
+    # One palette for the whole clip (from the middle frame, which has trails and the body): no
+    # colour flicker between frames, and one quantisation instead of one per frame. The caption's
+    # clock changes every frame, so Pillow never merges two frames into one.
+    palette = images[len(images) // 2].quantize(colors=64, method=Image.Quantize.MEDIANCUT)
+    indexed = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
+    indexed[0].save(path, format="GIF", save_all=True, append_images=indexed[1:],
+                    duration=1000.0 / fps, loop=0, optimize=False)
+
+
+def write_videos(joints: np.ndarray, target: np.ndarray | None = None, target_mask: np.ndarray | None = None,
+                 fps: float = 20, mp4: str | os.PathLike | None = None, gif: str | os.PathLike | None = None,
+                 title: str | None = None, width: int = 640, height: int = 480) -> list[Path]:
+    """Render the motion once (:func:`render_frames`) and write it as an MP4 and / or a GIF.
+
+    mp4: H.264, ``width`` x ``height``, T frames lasting T / fps seconds. gif: three quarters of
+    that size, one frame per motion frame, 1000 / fps ms each, looping. Each file is written
+    atomically; returns the paths written (MP4 first).
+    """
+    if mp4 is None and gif is None:
+        raise ValueError("mp4 / gif: give at least one output path")
+    frames = list(render_frames(joints, target, target_mask, fps, width, height, title))
+    written = []
+    for out, encode in ((mp4, _encode_mp4), (gif, _encode_gif)):
+        if out is not None:
+            with atomic_path(out) as tmp:
+                encode(tmp, frames, fps)
+            written.append(Path(out))
+    return written
+
+
+def write_mp4(path: str | os.PathLike, joints: np.ndarray, target: np.ndarray | None = None,
+              target_mask: np.ndarray | None = None, fps: float = 20, title: str | None = None) -> Path:
+    """An H.264 MP4 of the motion (see :func:`write_videos`)."""
+    return write_videos(joints, target, target_mask, fps, mp4=path, title=title)[0]
+
+
+def write_gif(path: str | os.PathLike, joints: np.ndarray, target: np.ndarray | None = None,
+              target_mask: np.ndarray | None = None, fps: float = 20, title: str | None = None) -> Path:
+    """A looping GIF of the motion (see :func:`write_videos`)."""
+    return write_videos(joints, target, target_mask, fps, gif=path, title=title)[0]
