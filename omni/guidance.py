@@ -50,8 +50,8 @@ and scene constraints; without it (every preset, ``paper`` included) nothing cha
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
-from typing import Any, Literal
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any, ClassVar, Literal
 
 import torch
 
@@ -59,7 +59,9 @@ from omni.motion.representation import TARGET_BONE_LENGTHS, features_to_joints
 from omni.motion.skeleton import PARENTS
 
 __all__ = ["GuidanceConfig", "SpatialGuidance", "GuidanceStats", "training_guidance", "keyframe_errors",
-           "bone_lengths", "temporal_smoother", "despike", "keyframe_window"]
+           "bone_lengths", "temporal_smoother", "despike", "keyframe_window", "RuleGuidance", "OfficialGuidance",
+           "PaperRuleGuidance", "AdamGuidance", "NormalizedGuidance", "LbfgsGuidance", "RULE_CONFIGS",
+           "rule_guidance"]
 
 Rule = Literal["official", "paper", "adam", "normalized", "lbfgs"]
 RULES = ("official", "paper", "adam", "normalized", "lbfgs")
@@ -162,6 +164,12 @@ class GuidanceConfig:
             raise ValueError("GuidanceConfig.smooth_frames / bone_weight / despike_frames need rule='lbfgs'")
         if self.tol is not None and not (math.isfinite(self.tol) and self.tol > 0):
             raise ValueError(f"GuidanceConfig.tol must be a positive number of metres, got {self.tol!r}")
+        # A field the rule never reads must keep its default: setting it would change nothing.
+        ignored = [f.name for f in fields(self) if f.name in _RULE_ONLY and self.rule not in _RULE_ONLY[f.name]
+                   and getattr(self, f.name) != f.default]
+        if ignored:
+            raise ValueError(f"GuidanceConfig.{ignored[0]}: the {self.rule!r} rule does not read it "
+                             f"(only {', '.join(_RULE_ONLY[ignored[0]])} do)")
 
     @classmethod
     def paper(cls) -> "GuidanceConfig":
@@ -203,6 +211,105 @@ class GuidanceConfig:
         if self.skip_above is not None and t > self.skip_above:
             return 0
         return self.iters_late if t < self.late_threshold else self.iters_early
+
+
+# ---------------------------------------------------------------------- one typed config per rule
+@dataclass(frozen=True)
+class RuleGuidance:
+    """Spatial guidance with one update rule, holding only the fields that rule reads (so a
+    setting that would change nothing cannot be given: ``LbfgsGuidance(lr=0.1)`` is a
+    ``TypeError``, ``.replace(lr=0.1)`` a ``ValueError``). The fields below are the ones every
+    rule reads (see :class:`GuidanceConfig` for their meaning); each subclass adds its own.
+    :meth:`to_config` gives the engine's :class:`GuidanceConfig`, which validates the values."""
+    rule: ClassVar[str] = ""
+    iters_early: int = 10
+    iters_late: int = 500
+    late_threshold: int = 10
+    zero_frame0: bool = True
+    variable: Literal["mu", "x_t"] = "mu"
+    tol: float | None = None
+    skip_above: int | None = None
+    polish_iters: int = 0
+    polish_stay: float = 1e-4
+    polish_accel: float = 0.1
+
+    def __post_init__(self) -> None:
+        self.to_config()
+
+    def to_config(self) -> GuidanceConfig:
+        return GuidanceConfig(rule=self.rule, **asdict(self))
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+    def replace(self, **changes: Any) -> "RuleGuidance":
+        """A copy with ``changes``; ValueError naming a field this rule does not read."""
+        unknown = [k for k in changes if k not in self.field_names()]
+        if unknown:
+            raise ValueError(f"{unknown[0]}: the {self.rule!r} guidance rule does not read it; "
+                             f"its settings are {', '.join(self.field_names())}")
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"rule": self.rule, **asdict(self)}
+
+
+@dataclass(frozen=True)
+class OfficialGuidance(RuleGuidance):
+    """The released code's rule: ``μ ← μ − scale·max(Σ_t, min_variance)/V · ∇`` (V: the most
+    keyframes of one joint; ``divide_by_keyframes=False`` drops it, as training does)."""
+    rule: ClassVar[str] = "official"
+    scale: float = 20.0
+    min_variance: float = 0.01
+    divide_by_keyframes: bool = True
+
+
+@dataclass(frozen=True)
+class PaperRuleGuidance(OfficialGuidance):
+    """Eq. 3/4 as written: the loss normalised by Σσ, ``τ = scale·min(Σ_t, min_variance)/V``."""
+    rule: ClassVar[str] = "paper"
+
+
+@dataclass(frozen=True)
+class AdamGuidance(RuleGuidance):
+    """Adam on μ_t with learning rate ``lr`` (``lr_late`` on the late steps), decayed to
+    ``lr_decay``·lr over the K iterations of a step."""
+    rule: ClassVar[str] = "adam"
+    lr: float = 0.05
+    lr_late: float | None = None
+    lr_decay: float = 1.0
+
+
+@dataclass(frozen=True)
+class NormalizedGuidance(AdamGuidance):
+    """Normalised gradient steps ``μ ← μ − lr·g/‖g‖`` (``lr_late``, ``lr_decay`` as Adam's)."""
+    rule: ClassVar[str] = "normalized"
+
+
+@dataclass(frozen=True)
+class LbfgsGuidance(RuleGuidance):
+    """L-BFGS on squared keyframe distances (no step size), with the spike-free terms."""
+    rule: ClassVar[str] = "lbfgs"
+    smooth_frames: float = 0.0
+    bone_weight: float = 0.0
+    despike_frames: float = 0.0
+
+
+RULE_CONFIGS: dict[str, type[RuleGuidance]] = {
+    c.rule: c for c in (OfficialGuidance, PaperRuleGuidance, AdamGuidance, NormalizedGuidance, LbfgsGuidance)}
+# GuidanceConfig field -> the rules that read it, for the fields not every rule reads
+_RULE_ONLY: dict[str, tuple[str, ...]] = {
+    name: tuple(r for r, c in RULE_CONFIGS.items() if name in c.field_names())
+    for c in RULE_CONFIGS.values() for name in c.field_names() if name not in RuleGuidance.field_names()}
+
+
+def rule_guidance(config: "GuidanceConfig | RuleGuidance") -> RuleGuidance:
+    """The typed config of a :class:`GuidanceConfig` (its rule's fields only)."""
+    if isinstance(config, RuleGuidance):
+        return config
+    cls = RULE_CONFIGS[config.rule]
+    return cls(**{name: getattr(config, name) for name in cls.field_names()})
 
 
 @dataclass

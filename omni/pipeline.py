@@ -35,9 +35,7 @@ instead of μ_t after it.
 """
 from __future__ import annotations
 
-import dataclasses
 import json
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,28 +50,15 @@ from omni.guidance import GuidanceConfig, SpatialGuidance
 from omni.motion import skeleton as sk
 from omni.motion.normalization import FeatureNorm, HintNorm
 from omni.motion.representation import TARGET_OFFSETS, features_to_joints
+from omni.sampling import DEFAULT_INIT_STRENGTH, INITS, OVERRIDES, SAMPLING_PRESETS, SamplingConfig  # noqa: F401
 
 __all__ = ["OmniControlPipeline", "GenerationResult", "GenerationCancelled", "PRESETS", "default_norms"]
 
-PRESETS: dict[str, dict[str, Any]] = {
-    "fast": {"sampler": "ddpm", "steps": 20, "cfg_scale": 2.5, "eta": 0.0, "guidance": "fast", "init": "auto"},
-    "default": {"sampler": "ddpm", "steps": 50, "cfg_scale": 2.5, "eta": 0.0, "guidance": "default", "init": "auto"},
-    "paper": {"sampler": "ddpm", "steps": 1000, "cfg_scale": 2.5, "eta": 0.0, "guidance": "paper", "init": "noise"},
-}
-# overrides accepted by generate(): name -> GuidanceConfig field it sets (None: a sampler setting)
-_OVERRIDES: dict[str, str | None] = {
-    "cfg_scale": None, "sampler": None, "eta": None, "guidance": None,
-    "guidance_rule": "rule", "guidance_iters": "iters_early", "guidance_iters_late": "iters_late",
-    "guidance_late_threshold": "late_threshold", "guidance_lr": "lr", "guidance_strength": "scale",
-    "guidance_tol": "tol", "guidance_variable": "variable", "zero_frame0": "zero_frame0",
-    "guidance_smooth_frames": "smooth_frames", "guidance_bone_weight": "bone_weight",
-    "guidance_despike_frames": "despike_frames", "guidance_polish_iters": "polish_iters",
-    "guidance_polish_accel": "polish_accel",
-    "realism": None, "foot_cleanup": None, "init": None, "init_strength": None,
-}
-INITS = ("noise", "retrieval", "auto")  # auto: retrieval when the model has a bank, else noise
+# One typed SamplingConfig per preset (omni.sampling): steps, sampler, CFG, start, realism and the
+# guidance rule with only the fields it reads; generate()'s keyword overrides are applied to it.
+PRESETS: dict[str, SamplingConfig] = SAMPLING_PRESETS
+_OVERRIDES: dict[str, str | None] = OVERRIDES   # generate() override -> guidance field (None: not guidance)
 MAX_SAMPLES = 64
-DEFAULT_INIT_STRENGTH = 0.5  # init="retrieval": noise the retrieved clip to this share of the steps
 RETRIEVAL_MARGIN = 0.05      # clips within this caption similarity of the best are equally good starts
 
 
@@ -283,9 +268,6 @@ class OmniControlPipeline:
             raise ValueError(f"steps: must be an integer in 1..1000, got {steps!r}")
         if progress is not None and not callable(progress):
             raise ValueError("progress: must be callable(step, total, preview_joints) or None")
-        unknown = sorted(set(overrides) - set(_OVERRIDES))
-        if unknown:
-            raise ValueError(f"{unknown[0]}: unknown option; expected one of {', '.join(_OVERRIDES)}")
         spec = None if control is None else ControlSpec.from_json(control)
         if spec is not None:
             n = spec.resolve_length(length)
@@ -295,58 +277,23 @@ class OmniControlPipeline:
             n = sk.MAX_FRAMES if length is None else int(length)
             if not sk.MIN_FRAMES <= n <= sk.MAX_FRAMES:
                 raise ValueError(f"length: {n} frames is outside {sk.MIN_FRAMES}..{sk.MAX_FRAMES}")
-        settings = {k: v for k, v in PRESETS[preset].items() if k not in ("guidance", "init")}
-        if steps is not None:
-            settings["steps"] = int(steps)
-        for key in ("cfg_scale", "sampler", "eta"):
-            if key in overrides:
-                settings[key] = overrides[key]
-        scale = settings["cfg_scale"]
-        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not math.isfinite(scale):
-            raise ValueError(f"cfg_scale: must be a finite number, got {scale!r}")
-        if settings["sampler"] not in ("ddpm", "ddim"):
-            raise ValueError(f"sampler: must be 'ddpm' or 'ddim', got {settings['sampler']!r}")
-        if not isinstance(settings["eta"], (int, float)) or not 0 <= settings["eta"] <= 1:
-            raise ValueError(f"eta: must be in [0, 1], got {settings['eta']!r}")
-        realism = overrides.get("realism", True)
-        if not isinstance(realism, (bool, np.bool_)):
-            raise ValueError(f"realism: must be True or False, got {realism!r}")
-        settings["realism"] = bool(realism)
         cleanup = overrides.get("foot_cleanup", False)
         if not isinstance(cleanup, (bool, np.bool_)):
             raise ValueError(f"foot_cleanup: must be True or False, got {cleanup!r}")
-        settings["foot_cleanup"] = bool(cleanup)
-        init = overrides.get("init", PRESETS[preset]["init"])
-        if init not in INITS:
-            raise ValueError(f"init: must be one of {', '.join(INITS)}, got {init!r}")
+        # the preset's typed config with the overrides: names a keyword that is unknown, invalid
+        # or that the preset's sampler / guidance rule would ignore
+        config = PRESETS[preset].with_overrides(
+            steps=steps, **{k: v for k, v in overrides.items() if k != "foot_cleanup"})
+        init = config.init
         if init == "auto":
             init = "retrieval" if self.retrieval_bank is not None else "noise"
         if init == "retrieval" and self.retrieval_bank is None:
             raise ValueError("init: 'retrieval' needs a retrieval bank beside the model "
                              "(python -m omni build-bank --checkpoint DIR --data DIR)")
-        strength = overrides.get("init_strength", DEFAULT_INIT_STRENGTH)
-        if isinstance(strength, bool) or not isinstance(strength, (int, float)) or not 0 < strength <= 1:
-            raise ValueError(f"init_strength: must be a number in (0, 1], got {strength!r}")
-        settings["init"], settings["init_strength"] = init, float(strength)
-        guidance = overrides.get("guidance", PRESETS[preset]["guidance"])
-        if isinstance(guidance, str) and guidance.lower() == "none":
-            guidance = None
-        if isinstance(guidance, str):
-            guidance = GuidanceConfig.preset(guidance)
-        elif isinstance(guidance, dict):
-            guidance = GuidanceConfig(**guidance)
-        elif guidance is not None and not isinstance(guidance, GuidanceConfig):
-            raise ValueError(f"guidance: must be a preset name, dict, GuidanceConfig or None, got {guidance!r}")
-        changes = {f: overrides[k] for k, f in _OVERRIDES.items() if f and k in overrides}
-        if changes:
-            if guidance is None:
-                key = next(k for k, f in _OVERRIDES.items() if f and k in overrides)
-                raise ValueError(f"{key}: spatial guidance is disabled (guidance=None)")
-            try:
-                guidance = dataclasses.replace(guidance, **changes)
-            except (TypeError, ValueError) as err:
-                raise ValueError(f"guidance options: {err}") from err
-        return spec, n, settings, guidance
+        settings = {"sampler": config.sampler, "steps": config.steps, "cfg_scale": config.cfg_scale,
+                    "eta": config.eta, "realism": config.realism, "foot_cleanup": bool(cleanup),
+                    "init": init, "init_strength": float(config.init_strength)}
+        return spec, n, settings, config.guidance_config()
 
     # ------------------------------------------------------------------ generate
     def generate(self, text: str, control: Any = None, length: int | None = None, seed: int = 0,

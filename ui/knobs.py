@@ -1,10 +1,11 @@
 """The studio's sampling knobs ("Advanced"): which ones exist, and which preset each one acts on.
 
-Every knob maps to one ``OmniControlPipeline.generate`` override and lists the guidance rules it
-changes, so a knob is only offered (and only accepted) where it changes the result: the L-BFGS
-presets (``fast``, ``default``) have no step size, the official rule of ``paper`` has no early-exit
-tolerance. Preset values come from ``omni.pipeline.PRESETS`` and ``GuidanceConfig.preset`` (one
-source of truth); a blank knob means "the preset's value".
+Every knob maps to one ``OmniControlPipeline.generate`` override, i.e. to one field of the
+preset's typed :class:`omni.sampling.SamplingConfig` or of its guidance rule's config
+(:class:`omni.guidance.RuleGuidance`), so a knob is only offered (and only accepted) where that
+field exists, which is where it changes the result: the L-BFGS presets (``fast``, ``default``)
+have no step size, the official rule of ``paper`` has no early-exit tolerance. Preset values come
+from ``omni.pipeline.PRESETS`` (one source of truth); a blank knob means "the preset's value".
 """
 from __future__ import annotations
 
@@ -12,8 +13,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from omni.guidance import GuidanceConfig
 from omni.pipeline import PRESETS as ENGINE_PRESETS
+from omni.sampling import OVERRIDES
 
 PRESETS: tuple[str, ...] = tuple(ENGINE_PRESETS)
 ANY_RULE = "*"
@@ -28,7 +29,7 @@ class Knob:
     lo: float
     hi: float
     integer: bool
-    rules: tuple[str, ...]        # guidance rules it acts on (ANY_RULE: every preset)
+    rules: tuple[str, ...]        # guidance rules whose config has its field (ANY_RULE: a sampling field)
     scale: float = 1.0
     needs_control: bool = False   # spatial-guidance knobs do nothing without keyframes
     info: str = ""
@@ -38,13 +39,9 @@ class Knob:
 
     def preset_value(self, preset: str) -> float | int | None:
         """The preset's own value, in UI units (the placeholder of a blank field)."""
-        settings = ENGINE_PRESETS[preset]
-        if self.override in settings:
-            value = settings[self.override]
-        else:
-            field = {"guidance_iters": "iters_early", "guidance_iters_late": "iters_late",
-                     "guidance_tol": "tol", "guidance_strength": "scale"}[self.override]
-            value = getattr(GuidanceConfig.preset(settings["guidance"]), field)
+        config = ENGINE_PRESETS[preset]
+        field = OVERRIDES.get(self.override)
+        value = getattr(config, self.override) if field is None else getattr(config.guidance, field, None)
         if value is None:
             return None
         value = value / self.scale
@@ -71,23 +68,32 @@ class Knob:
 
 
 def rule_of(preset: str) -> str:
-    return GuidanceConfig.preset(ENGINE_PRESETS[preset]["guidance"]).rule
+    return ENGINE_PRESETS[preset].guidance.rule
 
 
-_GUIDED = ("lbfgs", "official", "paper", "adam", "normalized")
+def _rules_reading(override: str) -> tuple[str, ...]:
+    """The guidance rules whose typed config has the field ``override`` sets."""
+    from omni.guidance import RULE_CONFIGS
+
+    return tuple(rule for rule, cls in RULE_CONFIGS.items() if OVERRIDES[override] in cls.field_names())
+
+
 KNOBS: tuple[Knob, ...] = (
     Knob("cfg_scale", "CFG scale (text)", "cfg_scale", 0.0, 20.0, False, (ANY_RULE,),
          info="how strongly the prompt is followed"),
     Knob("steps", "Denoising steps", "steps", 1, 1000, True, (ANY_RULE,),
          info="fewer is faster and rougher"),
-    Knob("guidance_iters", "Guidance iterations per step", "guidance_iters", 0, 1000, True, _GUIDED,
+    Knob("guidance_iters", "Guidance iterations per step", "guidance_iters", 0, 1000, True,
+         _rules_reading("guidance_iters"),
          needs_control=True, info="K_e: spatial-guidance iterations on every step"),
-    Knob("guidance_iters_late", "Iterations on the last steps", "guidance_iters_late", 0, 1000, True, _GUIDED,
+    Knob("guidance_iters_late", "Iterations on the last steps", "guidance_iters_late", 0, 1000, True,
+         _rules_reading("guidance_iters_late"),
          needs_control=True, info="K_l: iterations on the final steps"),
-    Knob("guidance_tol_cm", "Stop guidance at error (cm)", "guidance_tol", 0.05, 50.0, False, ("lbfgs",),
+    Knob("guidance_tol_cm", "Stop guidance at error (cm)", "guidance_tol", 0.05, 50.0, False,
+         ("lbfgs",),   # the fixed-step rules read tol too, but the official method has no early exit
          scale=0.01, needs_control=True, info="early exit once every keyframe is this close"),
     Knob("guidance_strength", "Guidance step size (numerator)", "guidance_strength", 0.01, 200.0, False,
-         ("official", "paper"), needs_control=True, info="the official rule's 20 in 20·Σ/V"),
+         _rules_reading("guidance_strength"), needs_control=True, info="the official rule's 20 in 20·Σ/V"),
 )
 KNOB_BY_NAME: dict[str, Knob] = {k.name: k for k in KNOBS}
 

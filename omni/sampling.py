@@ -1,0 +1,168 @@
+"""One typed sampling configuration per preset: steps, sampler, CFG, start, realism and the
+spatial-guidance rule with its own parameters (:class:`omni.guidance.RuleGuidance`).
+
+A configuration refuses what it would ignore, so a setting that changes nothing cannot be made:
+``eta`` is DDIM's (DDPM never reads it), ``init_strength`` belongs to a retrieval start, and a
+guidance field belongs to the rules that read it (the L-BFGS presets have no step size, the
+official rule no smoothing). :meth:`SamplingConfig.with_overrides` applies
+``OmniControlPipeline.generate``'s keyword overrides (``OVERRIDES``) and names the keyword that
+does not apply.
+
+| preset  | sampler | steps | cfg | guidance | start |
+|---|---|---|---|---|---|
+| fast    | DDPM | 20   | 2.5 | L-BFGS, K 3 / 100 (last step), tol 1 cm, spike-free | auto |
+| default | DDPM | 50   | 2.5 | L-BFGS, K 5 / 100 (last 2 steps), tol 5 mm, spike-free | auto |
+| paper   | DDPM | 1000 | 2.5 | the official rule exactly: K_e 10, K_l 500, T_s 10, τ = 20·max(Σ, 0.01)/V | noise |
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any, Literal
+
+from omni.guidance import GuidanceConfig, RuleGuidance, rule_guidance
+
+__all__ = ["SamplingConfig", "SAMPLING_PRESETS", "OVERRIDES", "SAMPLERS", "INITS", "DEFAULT_INIT_STRENGTH"]
+
+SAMPLERS = ("ddpm", "ddim")
+INITS = ("noise", "retrieval", "auto")   # auto: retrieval when the model ships a bank, else noise
+DEFAULT_INIT_STRENGTH = 0.5              # a retrieval start is noised to this share of the steps
+MAX_STEPS = 1000
+
+# generate() override -> the guidance field it sets (None: a SamplingConfig field or a run option)
+OVERRIDES: dict[str, str | None] = {
+    "cfg_scale": None, "sampler": None, "eta": None, "guidance": None,
+    "guidance_rule": "rule", "guidance_iters": "iters_early", "guidance_iters_late": "iters_late",
+    "guidance_late_threshold": "late_threshold", "guidance_lr": "lr", "guidance_strength": "scale",
+    "guidance_tol": "tol", "guidance_variable": "variable", "zero_frame0": "zero_frame0",
+    "guidance_smooth_frames": "smooth_frames", "guidance_bone_weight": "bone_weight",
+    "guidance_despike_frames": "despike_frames", "guidance_polish_iters": "polish_iters",
+    "guidance_polish_accel": "polish_accel",
+    "realism": None, "foot_cleanup": None, "init": None, "init_strength": None,
+}
+_OWN = ("cfg_scale", "sampler", "eta", "realism", "init", "init_strength")   # SamplingConfig fields
+
+
+def _number(value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{name}: must be a finite number, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class SamplingConfig:
+    """How one motion is sampled. ``guidance`` None: no spatial guidance (realism only)."""
+    steps: int
+    guidance: RuleGuidance | None
+    sampler: Literal["ddpm", "ddim"] = "ddpm"
+    cfg_scale: float = 2.5
+    eta: float = 0.0                    # DDIM only: 0 deterministic, 1 DDPM's variance
+    init: Literal["noise", "retrieval", "auto"] = "auto"
+    init_strength: float = DEFAULT_INIT_STRENGTH   # retrieval / auto only
+    realism: bool = True                # False: the network sees no hint (spatial guidance still acts)
+
+    def __post_init__(self) -> None:
+        s = self.steps
+        if isinstance(s, bool) or not isinstance(s, int) or not 1 <= s <= MAX_STEPS:
+            raise ValueError(f"steps: must be an integer in 1..{MAX_STEPS}, got {s!r}")
+        _number(self.cfg_scale, "cfg_scale")
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"sampler: must be 'ddpm' or 'ddim', got {self.sampler!r}")
+        if isinstance(self.eta, bool) or not isinstance(self.eta, (int, float)) or not 0 <= self.eta <= 1:
+            raise ValueError(f"eta: must be in [0, 1], got {self.eta!r}")
+        if self.eta and self.sampler != "ddim":
+            raise ValueError(f"eta: only the DDIM sampler reads it (sampler is {self.sampler!r})")
+        if self.init not in INITS:
+            raise ValueError(f"init: must be one of {', '.join(INITS)}, got {self.init!r}")
+        st = self.init_strength
+        if isinstance(st, bool) or not isinstance(st, (int, float)) or not 0 < st <= 1:
+            raise ValueError(f"init_strength: must be a number in (0, 1], got {st!r}")
+        if self.init == "noise" and st != DEFAULT_INIT_STRENGTH:
+            raise ValueError("init_strength: only a retrieval start reads it (init is 'noise')")
+        if not isinstance(self.realism, bool):
+            raise ValueError(f"realism: must be True or False, got {self.realism!r}")
+        if self.guidance is not None and not isinstance(self.guidance, RuleGuidance):
+            raise ValueError(f"guidance: must be a RuleGuidance or None, got {type(self.guidance).__name__}")
+
+    # ------------------------------------------------------------------ overrides
+    def with_overrides(self, steps: int | None = None, **overrides: Any) -> "SamplingConfig":
+        """A copy with ``generate()``'s overrides applied (``foot_cleanup`` is a run option and
+        ignored here). ValueError naming the keyword that is unknown, invalid or does nothing."""
+        import numpy as np
+
+        unknown = sorted(set(overrides) - set(OVERRIDES))
+        if unknown:
+            raise ValueError(f"{unknown[0]}: unknown option; expected one of {', '.join(OVERRIDES)}")
+        own = {k: overrides[k] for k in _OWN if k in overrides}
+        if isinstance(own.get("realism"), np.bool_):
+            own["realism"] = bool(own["realism"])
+        if steps is not None:
+            if isinstance(steps, np.integer):
+                steps = int(steps)
+            own["steps"] = steps
+        if own.get("init") == "noise" and "init_strength" not in own:
+            own["init_strength"] = DEFAULT_INIT_STRENGTH
+        guidance = self.guidance
+        if "guidance" in overrides:
+            guidance = _guidance(overrides["guidance"])
+        changes = {(k, f): overrides[k] for k, f in OVERRIDES.items() if f and k in overrides}
+        if changes:
+            if guidance is None:
+                raise ValueError(f"{next(iter(changes))[0]}: spatial guidance is disabled (guidance=None)")
+            guidance = _apply(guidance, changes)
+        return replace(self, guidance=guidance, **own)
+
+    # ------------------------------------------------------------------ views
+    def guidance_config(self) -> GuidanceConfig | None:
+        """The engine's flat guidance config (what ``SpatialGuidance`` reads)."""
+        return None if self.guidance is None else self.guidance.to_config()
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"steps": self.steps, "sampler": self.sampler, "cfg_scale": self.cfg_scale, "eta": self.eta,
+                "init": self.init, "init_strength": self.init_strength, "realism": self.realism,
+                "guidance": None if self.guidance is None else self.guidance.to_dict()}
+
+
+def _guidance(value: Any) -> RuleGuidance | None:
+    """``guidance=`` of generate(): a preset name, ``'none'`` / None, a dict, a config."""
+    if value is None or (isinstance(value, str) and value.lower() == "none"):
+        return None
+    if isinstance(value, str):
+        if value not in SAMPLING_PRESETS:
+            raise ValueError(f"guidance: a preset name must be one of {', '.join(SAMPLING_PRESETS)}, got {value!r}")
+        return SAMPLING_PRESETS[value].guidance
+    try:
+        if isinstance(value, dict):
+            return rule_guidance(GuidanceConfig(**value))
+        if isinstance(value, (GuidanceConfig, RuleGuidance)):
+            return rule_guidance(value)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"guidance: {err}") from None
+    raise ValueError(f"guidance: must be a preset name, dict, GuidanceConfig, RuleGuidance or None, got {value!r}")
+
+
+def _apply(guidance: RuleGuidance, changes: dict[tuple[str, str], Any]) -> RuleGuidance:
+    """Guidance overrides: a new ``rule`` keeps the fields both rules read; every other field
+    must be one the (new) rule reads."""
+    flat = {f: v for (_, f), v in changes.items()}
+    try:
+        if "rule" in flat:
+            rule = flat.pop("rule")
+            # the current rule's own fields must be at their defaults for the new rule (as in
+            # GuidanceConfig): a switch never drops a setting silently
+            config = replace(guidance.to_config(), rule=rule)
+            guidance = rule_guidance(config)
+        for key, field in changes:
+            if field != "rule" and field not in guidance.field_names():
+                raise ValueError(f"{key}: the {guidance.rule!r} guidance rule does not read {field} "
+                                 f"(it reads {', '.join(guidance.field_names())})")
+        return guidance.replace(**flat)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"guidance options: {err}") from None
+
+
+SAMPLING_PRESETS: dict[str, SamplingConfig] = {
+    "fast": SamplingConfig(steps=20, guidance=rule_guidance(GuidanceConfig.fast()), init="auto"),
+    "default": SamplingConfig(steps=50, guidance=rule_guidance(GuidanceConfig.default()), init="auto"),
+    "paper": SamplingConfig(steps=1000, guidance=rule_guidance(GuidanceConfig.paper()), init="noise"),
+}

@@ -1,0 +1,124 @@
+"""One typed sampling configuration per preset (issue 10 defect 13): a configuration holds only
+what its sampler and guidance rule read, refuses the rest by name, and every field it holds
+changes the result."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from omni.guidance import (RULE_CONFIGS, AdamGuidance, GuidanceConfig, LbfgsGuidance, OfficialGuidance,
+                           RuleGuidance, SpatialGuidance, rule_guidance)
+from omni.pipeline import PRESETS, default_norms
+from omni.sampling import SAMPLING_PRESETS, SamplingConfig
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def test_presets_are_typed_and_paper_is_the_official_method() -> None:
+    assert PRESETS is SAMPLING_PRESETS and set(PRESETS) == {"fast", "default", "paper"}
+    assert all(isinstance(c, SamplingConfig) for c in PRESETS.values())
+    paper = PRESETS["paper"]
+    assert (paper.steps, paper.sampler, paper.cfg_scale, paper.init, paper.realism) == (1000, "ddpm", 2.5, "noise", True)
+    assert type(paper.guidance) is OfficialGuidance
+    # the engine's config of each preset is exactly the one the guidance tests pin down
+    for name in PRESETS:
+        assert PRESETS[name].guidance_config() == GuidanceConfig.preset(name), name
+    assert type(PRESETS["default"].guidance) is type(PRESETS["fast"].guidance) is LbfgsGuidance
+    assert (PRESETS["default"].steps, PRESETS["fast"].steps) == (50, 20)
+
+
+def test_a_config_refuses_what_its_rule_ignores() -> None:
+    with pytest.raises(TypeError, match="lr"):
+        LbfgsGuidance(lr=0.1)                                   # L-BFGS has no step size
+    with pytest.raises(TypeError, match="smooth_frames"):
+        OfficialGuidance(smooth_frames=2.0)
+    with pytest.raises(ValueError, match="lr: the 'lbfgs' guidance rule does not read it"):
+        PRESETS["default"].guidance.replace(lr=0.1)
+    with pytest.raises(ValueError, match="GuidanceConfig.lr: the 'lbfgs' rule does not read it"):
+        GuidanceConfig(rule="lbfgs", lr=0.2)                    # the flat engine config refuses it too
+    with pytest.raises(ValueError, match="GuidanceConfig.scale: the 'adam' rule does not read it"):
+        GuidanceConfig(rule="adam", scale=5.0)
+    default = PRESETS["default"]
+    for overrides, message in [
+        ({"guidance_lr": 0.1}, "guidance_lr: the 'lbfgs' guidance rule does not read lr"),
+        ({"guidance_strength": 5.0}, "guidance_strength: the 'lbfgs' guidance rule does not read scale"),
+        ({"eta": 0.5}, "eta: only the DDIM sampler reads it"),
+        ({"init": "noise", "init_strength": 0.3}, "init_strength: only a retrieval start reads it"),
+        ({"guidance": None, "guidance_tol": 0.01}, "guidance_tol: spatial guidance is disabled"),
+        ({"guidance_rule": "adam"}, "guidance options"),     # the preset's smoothing is L-BFGS's own
+        ({"cfg_scale": float("inf")}, "cfg_scale"),
+        ({"sampler": "euler"}, "sampler"),
+        ({"warp": 1}, "warp: unknown option"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            default.with_overrides(**overrides)
+    with pytest.raises(ValueError, match="guidance_smooth_frames: the 'official' guidance rule does not read"):
+        PRESETS["paper"].with_overrides(guidance_smooth_frames=2.0)
+    with pytest.raises(ValueError, match="steps"):
+        SamplingConfig(steps=0, guidance=None)
+
+
+def test_overrides_make_a_new_validated_config() -> None:
+    paper = PRESETS["paper"].with_overrides(steps=12, guidance_strength=10.0, guidance_iters_late=20)
+    assert (paper.steps, paper.guidance.scale, paper.guidance.iters_late) == (12, 10.0, 20)
+    assert PRESETS["paper"].guidance.scale == 20.0                             # presets are frozen
+    as_written = PRESETS["paper"].with_overrides(guidance_rule="paper")        # Eq. 3/4: same fields
+    assert as_written.guidance.rule == "paper" and as_written.guidance.scale == 20.0
+    ddim = PRESETS["fast"].with_overrides(sampler="ddim", eta=0.5, realism=np.bool_(False))
+    assert (ddim.sampler, ddim.eta, ddim.realism) == ("ddim", 0.5, False)
+    adam = PRESETS["fast"].with_overrides(guidance={"rule": "adam", "lr": 0.02})
+    assert isinstance(adam.guidance, AdamGuidance) and adam.guidance.lr == 0.02
+    assert PRESETS["fast"].with_overrides(guidance="none").guidance is None
+    assert rule_guidance(GuidanceConfig.paper()).to_config() == GuidanceConfig.paper()
+
+
+# Each rule's own fields, a changed value, and the rule's base config for the check below.
+CHANGES = {
+    "official": {"scale": 5.0, "min_variance": 0.5, "divide_by_keyframes": False},
+    "paper": {"scale": 5.0, "min_variance": 1e-4, "divide_by_keyframes": False},
+    "adam": {"lr": 0.2, "lr_late": 0.01, "lr_decay": 0.1},
+    "normalized": {"lr": 0.2, "lr_late": 0.01, "lr_decay": 0.1},
+    "lbfgs": {"smooth_frames": 4.0, "bone_weight": 1.0, "despike_frames": 1.5},
+}
+# the fields every rule reads, changed so that they act on one of the two steps guided below
+# (t = 2 late, t = 7 early with T_s = 5): K_e, K_l, T_s 8 (t = 7 turns late), frame 0 (a pelvis
+# keyframe sits there), a tolerance every start already meets, no guidance above t = 3
+COMMON = {"iters_early": 1, "iters_late": 2, "late_threshold": 8, "zero_frame0": False, "tol": 10.0,
+          "skip_above": 3}
+
+
+def _guided(cfg: RuleGuidance, norms, mu, target, mask) -> torch.Tensor:
+    """μ guided at a late step (t = 2) and an early one (t = 7), side by side."""
+    g = SpatialGuidance(cfg.to_config(), *norms)
+    return torch.cat([g(mu, t, 1e-3, target, mask) for t in (2, 7)])
+
+
+@pytest.mark.parametrize("rule", list(RULE_CONFIGS))
+def test_every_field_of_a_rule_changes_the_result(rule: str) -> None:
+    """No field is decoration: each one a rule's typed config holds moves the guided μ (the
+    polish and x_t fields act in the pipeline: tests/test_pipeline.py, test_evaluator.py)."""
+    assert set(CHANGES[rule]) == set(RULE_CONFIGS[rule].field_names()) - set(RuleGuidance.field_names())
+    norms = default_norms()
+    torch.manual_seed(3)
+    mu = torch.randn(1, 30, 263) * 0.3
+    target = torch.zeros(1, 30, 22, 3)
+    mask = torch.zeros(1, 30, 22, 3, dtype=torch.bool)
+    mask[0, [0, 10, 20], 0] = True
+    mask[0, 25, 21] = True
+    target[0, :, 0] = torch.tensor([0.3, 0.9, 0.5])
+    target[0, 25, 21] = torch.tensor([0.2, 1.4, 0.8])
+    base = RULE_CONFIGS[rule](iters_early=6, iters_late=10, late_threshold=5, zero_frame0=True)
+    ref = _guided(base, norms, mu, target, mask)
+    assert ((ref - mu).abs().flatten(1).max(1).values > 1e-6).all(), rule
+    for field, value in {**CHANGES[rule], **COMMON}.items():
+        changed = _guided(dataclasses.replace(base, **{field: value}), norms, mu, target, mask)
+        assert (changed - ref).abs().max() > 1e-7, (rule, field)
