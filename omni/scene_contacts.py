@@ -1,8 +1,12 @@
 """Contacts with a scene: a surface point → keyframes with the body's right offset from it.
 
 * :func:`sit_on` — the pelvis ``SIT_PELVIS_OFFSET`` above the seat under (x, z); with a facing,
-  the knees forward of it (a seated pose, not a squat), so the person sits *on* the chair
-  facing out of it.
+  the knees forward of it and both feet planted on the floor in front of the chair (a seated
+  pose, not a squat or a walk in the air), so the person sits *on* the chair facing out of it.
+  Before the first seated frame a *descent* (``SIT_DESCENT_SECONDS``) lowers the pelvis from a
+  standing height in front of the seat onto it, eased in and out, the feet already planted: our
+  training clips hold no sitting at all, so without it the pelvis keyed onto the seat from one
+  frame to the next drops 38 cm in ~5 frames (1.1 m/s) and the feet keep walking in the air.
 * :func:`stand_on` — a foot joint ``STAND_FOOT_OFFSET`` above the tread under (x, z).
 * :func:`touch` — a wrist (or any joint) ``TOUCH_OFFSET`` off the surface along its normal: on
   the top surface under (x, z), or at the surface point nearest to (x, y, z).
@@ -26,16 +30,25 @@ import numpy as np
 from omni.motion.skeleton import FPS, JOINT_NAMES, joint_index
 
 __all__ = ["sit_on", "stand_on", "touch", "contact_keyframes", "hold_frames", "SIT_PELVIS_OFFSET",
-           "STAND_FOOT_OFFSET", "TOUCH_OFFSET", "CONTACT_TYPES"]
+           "SIT_DESCENT_SECONDS", "STAND_FOOT_OFFSET", "TOUCH_OFFSET", "CONTACT_TYPES"]
 
 SIT_PELVIS_OFFSET: float = 0.13
 SIT_KNEE_FORWARD: float = 0.38     # seated knees: a thigh's length forward of the pelvis,
 SIT_KNEE_HALF_WIDTH: float = 0.10  # hip width apart,
 SIT_KNEE_DROP: float = 0.05        # a little below the pelvis
+SIT_FOOT_FORWARD: float = 0.44     # foot joints (toes): ankles under the knees, a foot's length on
+SIT_FOOT_HALF_WIDTH: float = 0.12
+HIP_OFFSET: tuple[float, float] = (0.07, -0.075)   # hip joints from the pelvis (left, up): real clips' median
+HEAD_ABOVE_PELVIS: float = 0.646   # median head-over-pelvis height of our real clips (upright trunk)
+SIT_LEAN_DEG: float = 10.0         # trunk lean of the seated pose
+SIT_DESCENT_LEAN_DEG: float = 40.0  # extra forward lean midway down (stand-to-sit trunk flexion)
+SIT_DESCENT_SECONDS: float = 1.2   # stand-to-sit of healthy adults: ~1-1.5 s
+SIT_STAND_FORWARD: float = 0.25    # the standing pelvis before the descent, forward of the seat centre
+STAND_PELVIS_HEIGHT: float = 0.95  # median pelvis height of our real clips (300 sampled)
 STAND_FOOT_OFFSET: float = 0.02
 TOUCH_OFFSET: float = 0.04
 CONTACT_TYPES: tuple[str, ...] = ("sit", "stand", "touch")
-_KEYS = ("type", "at", "frames", "time", "every", "joint", "facing_deg")
+_KEYS = ("type", "at", "frames", "time", "every", "joint", "facing_deg", "descent_s")
 
 
 def hold_frames(first: int, last: int, every: int = 2) -> list[int]:
@@ -48,25 +61,83 @@ def hold_frames(first: int, last: int, every: int = 2) -> list[int]:
     return out if out[-1] == last else out + [last]
 
 
-def _round(p: Sequence[float]) -> list[float]:
-    return [round(float(v), 4) for v in p]
+def _round(p: Sequence[float | None]) -> list[float | None]:
+    return [None if v is None else round(float(v), 4) for v in p]
 
 
-def sit_on(scene: Any, x: float, z: float, frames: Sequence[int], facing_deg: float | None = None
-           ) -> dict[str, list[list[float]]]:
-    """Pelvis on the seat under (x, z) over ``frames``; ``facing_deg`` (yaw from +z towards +x:
-    the way the seated person looks) adds the knees. ValueError when there is no seat there."""
+def _ease(s: float) -> float:
+    """Smoothstep: 0 → 1 with zero speed at both ends."""
+    return s * s * (3.0 - 2.0 * s)
+
+
+def sit_on(scene: Any, x: float, z: float, frames: Sequence[int], facing_deg: float | None = None,
+           descent_frames: int | None = None, every: int = 2) -> dict[str, list[list[float | None]]]:
+    """Pelvis on the seat under (x, z) over ``frames``, after a descent of ``descent_frames``
+    (default ``SIT_DESCENT_SECONDS``; cut short at frame 0; 0 = none) onto it, keyed every
+    ``every`` frames.
+
+    ``facing_deg`` (yaw from +z towards +x: the way the seated person looks) adds the knees and
+    the planted feet of the seated pose, and makes the descent start standing in front of the
+    seat; without it the descent keys the pelvis height only. ValueError when there is no seat."""
     hit = scene.surface_below(x, z)
     if hit is None:
         raise ValueError(f"sit: there is nothing to sit on at x {x:g}, z {z:g} m")
+    frames = [int(f) for f in frames]
+    first = min(frames)
+    if descent_frames is None:
+        descent_frames = int(round(SIT_DESCENT_SECONDS * FPS))
+    descent = max(0, min(int(descent_frames), first))
+    # keyed every ``every`` frames as the hold, always the standing start; never a seated frame
+    path = [f for f in hold_frames(first - descent, first - 1, every) if f not in frames] if descent else []
     pelvis = hit.point + np.array([0.0, SIT_PELVIS_OFFSET, 0.0])
-    out = {"pelvis": [[int(f), *_round(pelvis)] for f in frames]}
-    if facing_deg is not None:
-        a = math.radians(float(facing_deg))
-        fwd, left = np.array([math.sin(a), 0.0, math.cos(a)]), np.array([math.cos(a), 0.0, -math.sin(a)])
-        for name, side in (("left_knee", 1.0), ("right_knee", -1.0)):
-            knee = pelvis + SIT_KNEE_FORWARD * fwd + side * SIT_KNEE_HALF_WIDTH * left - [0.0, SIT_KNEE_DROP, 0.0]
-            out[name] = [[int(f), *_round(knee)] for f in frames]
+    out: dict[str, list[list[float | None]]] = {"pelvis": []}
+    if facing_deg is None:
+        stand_y = STAND_PELVIS_HEIGHT
+        for f in path:
+            e = _ease((f - (first - descent)) / descent)
+            out["pelvis"].append([f, None, round(stand_y + e * (pelvis[1] - stand_y), 4), None])
+        out["pelvis"] += [[f, *_round(pelvis)] for f in frames]
+        return out
+    a = math.radians(float(facing_deg))
+    fwd, left = np.array([math.sin(a), 0.0, math.cos(a)]), np.array([math.cos(a), 0.0, -math.sin(a)])
+    feet = {}
+    for name, side in (("left_foot", 1.0), ("right_foot", -1.0)):
+        spot = pelvis + SIT_FOOT_FORWARD * fwd + side * SIT_FOOT_HALF_WIDTH * left
+        ground = scene.surface_below(float(spot[0]), float(spot[2]), y_from=float(hit.point[1]) - 0.05)
+        feet[name] = np.array([spot[0], (ground.point[1] if ground is not None else 0.0) + STAND_FOOT_OFFSET, spot[2]])
+    floor = min(p[1] for p in feet.values()) - STAND_FOOT_OFFSET
+    stand = pelvis + SIT_STAND_FORWARD * fwd
+    stand[1] = floor + STAND_PELVIS_HEIGHT
+    for f in path:
+        e = _ease((f - (first - descent)) / descent)
+        out["pelvis"].append([f, *_round(stand + e * (pelvis - stand))])
+    out["pelvis"] += [[f, *_round(pelvis)] for f in frames]
+    for name, side in (("left_knee", 1.0), ("right_knee", -1.0)):
+        knee = pelvis + SIT_KNEE_FORWARD * fwd + side * SIT_KNEE_HALF_WIDTH * left - [0.0, SIT_KNEE_DROP, 0.0]
+        out[name] = [[f, *_round(knee)] for f in frames]
+    standing_on = sorted(set(path) | set(frames))
+    # The head's height (y only): the trunk leans forward on the way down and sits upright. Our
+    # walking prior otherwise keeps the head near standing height over the lowered pelvis
+    # (measured: the head 10 cm too high, spine bones +15-35 %; the scene preset's stronger
+    # guidance_bone_weight then pulls the spine down to its lengths).
+    height = {f: row[2] for f, row in zip([r[0] for r in out["pelvis"]], out["pelvis"])}
+
+    def lean(f: int) -> float:
+        if f >= first:
+            return SIT_LEAN_DEG
+        s = (f - (first - descent)) / descent
+        return SIT_LEAN_DEG * _ease(s) + SIT_DESCENT_LEAN_DEG * math.sin(math.pi * s)
+    out["head"] = [[f, None, round(height[f] + HEAD_ABOVE_PELVIS * math.cos(math.radians(lean(f))), 4), None]
+                   for f in standing_on]
+    for name, spot in feet.items():      # planted from the start of the descent on
+        out[name] = [[f, *_round(spot)] for f in standing_on]
+    # The hips turn the body out of the chair: our walking prior reaches the seat facing it
+    # and, with the pelvis alone keyed, sits down the wrong way round (measured: hips facing the
+    # backrest, legs crossed to the keyed knees and feet).
+    rows = {f: row for f, row in zip([r[0] for r in out["pelvis"]], out["pelvis"])}
+    for name, side in (("left_hip", 1.0), ("right_hip", -1.0)):
+        off = side * HIP_OFFSET[0] * left + np.array([0.0, HIP_OFFSET[1], 0.0])
+        out[name] = [[f, *_round(np.array(rows[f][1:]) + off)] for f in standing_on]
     return out
 
 
@@ -108,7 +179,9 @@ def contact_keyframes(scene: Any, contacts: Any, length: int, where: str = "cont
 
     Contact: ``{"type": "sit" | "stand" | "touch", "at": [x, z] | [x, y, z] (touch),
     "frames": [first, last] | "time": [s0, s1], "every": 2, "joint": (stand / touch),
-    "facing_deg": (sit)}``. ValueError naming the field (``contacts[1].at: ...``).
+    "facing_deg": (sit), "descent_s": (sit, default ``SIT_DESCENT_SECONDS``)}``: a sit's frames
+    are the seated ones, its descent comes before them. ValueError naming the field
+    (``contacts[1].at: ...``).
     """
     if not isinstance(contacts, Sequence) or isinstance(contacts, str):
         raise ValueError(f"{where}: must be a list of contacts")
@@ -141,10 +214,15 @@ def contact_keyframes(scene: Any, contacts: Any, length: int, where: str = "cont
         if isinstance(every, bool) or not isinstance(every, int) or not 1 <= every <= 60:
             raise ValueError(f"{at_}.every: must be a whole number of frames in 1..60, got {every!r}")
         frames = hold_frames(first, last, every)
+        descent = c.get("descent_s", SIT_DESCENT_SECONDS)
+        if kind != "sit" and "descent_s" in c:
+            raise ValueError(f"{at_}.descent_s: only a sit has a descent")
+        if isinstance(descent, bool) or not isinstance(descent, (int, float)) or not 0 <= descent <= 5:
+            raise ValueError(f"{at_}.descent_s: must be 0..5 seconds, got {descent!r}")
         try:
             if kind == "sit":
                 facing = None if c.get("facing_deg") is None else _num(c["facing_deg"], f"{at_}.facing_deg")
-                keys = sit_on(scene, point[0], point[1], frames, facing)
+                keys = sit_on(scene, point[0], point[1], frames, facing, int(round(descent * FPS)), every)
             elif kind == "stand":
                 keys = stand_on(scene, point[0], point[1], frames, c.get("joint", "left_foot"))
             else:

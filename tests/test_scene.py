@@ -17,7 +17,9 @@ import trimesh
 from conftest import ROOT
 from omni.export import write_glb
 from omni.scene import Scene
-from omni.scene_contacts import SIT_PELVIS_OFFSET, STAND_FOOT_OFFSET, TOUCH_OFFSET, contact_keyframes, sit_on, touch
+from omni.motion.skeleton import FPS
+from omni.scene_contacts import (SIT_DESCENT_SECONDS, SIT_PELVIS_OFFSET, STAND_FOOT_OFFSET, STAND_PELVIS_HEIGHT, TOUCH_OFFSET,
+                                 contact_keyframes, sit_on, touch)
 from omni.scene_library import EXAMPLE_SCENES, SEAT_HEIGHT, _box
 from omni.scene_presets import SCENES_DIR, load_scene_preset, load_scene_presets
 
@@ -116,9 +118,25 @@ def test_surfaces_and_contacts(room):
     assert seat.part == "chair_seat" and seat.point[1] == pytest.approx(SEAT_HEIGHT)
     assert room.surface_below(1.0, 1.2, y_from=0.3) is None        # nothing under the seat but floor
     assert room.surface_below(0.0, 0.0) is None
-    keys = sit_on(room, 1.0, 1.2, [100, 110], facing_deg=0.0)
+    keys = sit_on(room, 1.0, 1.2, [100, 110], facing_deg=0.0, descent_frames=0)
     assert keys["pelvis"][0] == pytest.approx([100, 1.0, SEAT_HEIGHT + SIT_PELVIS_OFFSET, 1.2])
     assert keys["left_knee"][0][3] > 1.5 and keys["left_knee"][0][1] > keys["right_knee"][0][1]
+    assert keys["left_foot"][0][2] == pytest.approx(STAND_FOOT_OFFSET) and keys["left_foot"][0][3] > 1.6
+    assert keys["left_hip"][0][1] > keys["right_hip"][0][1]            # facing +z: left is +x
+    # The descent: the pelvis eases from standing height in front of the seat down onto it over
+    # SIT_DESCENT_SECONDS before the first seated frame, never faster than a person sits down.
+    keys = sit_on(room, 1.0, 1.2, list(range(100, 111)), facing_deg=0.0, every=1)
+    path = np.array([r for r in keys["pelvis"] if r[0] < 100], float)
+    assert len(path) == round(SIT_DESCENT_SECONDS * FPS) and path[0, 0] == 100 - len(path)
+    assert path[0, 2] == pytest.approx(STAND_PELVIS_HEIGHT) and path[0, 3] > 1.2 + 0.2   # standing, in front
+    heights = np.concatenate([path[:, 2], [SEAT_HEIGHT + SIT_PELVIS_OFFSET]])
+    assert (np.diff(heights) <= 0).all() and np.abs(np.diff(heights)).max() * FPS < 0.5      # m/s
+    assert [r[0] for r in keys["left_foot"]] == list(range(100 - len(path), 111))           # planted all along
+    head, pelvis = ({r[0]: r[2] for r in keys[name]} for name in ("head", "pelvis"))
+    assert head[110] - pelvis[110] > head[90] - pelvis[90]                                  # leans in, sits upright
+    y_only = sit_on(room, 1.0, 1.2, [30, 40], descent_frames=10)                             # no facing: height only
+    assert y_only["pelvis"][0][1] is None and y_only["pelvis"][0][3] is None and set(y_only) == {"pelvis"}
+    assert sit_on(room, 1.0, 1.2, [5, 10])["pelvis"][0][0] == 0                               # cut short at frame 0
     table = touch(room, [-1.0, 2.2], [50])["right_wrist"][0]
     assert table[1:] == pytest.approx([-1.0, 0.76 + TOUCH_OFFSET, 2.2])
     wall = touch(room, [0.0, 1.0, 3.8], [60], joint="left_wrist")["left_wrist"][0]   # the wall ahead: z = 4
@@ -131,7 +149,9 @@ def test_surfaces_and_contacts(room):
     for bad, match in [({"type": "sit", "at": [0.0, 0.0], "frames": [0, 5]}, "contacts\\[0\\]: sit: there is nothing"),
                        ({"type": "lean", "at": [0, 0], "frames": [0, 5]}, "contacts\\[0\\].type"),
                        ({"type": "sit", "at": [1.0, 1.2], "frames": [30, 5]}, "contacts\\[0\\]: frames"),
-                       ({"type": "sit", "at": [1.0], "frames": [0, 5]}, "contacts\\[0\\].at")]:
+                       ({"type": "sit", "at": [1.0], "frames": [0, 5]}, "contacts\\[0\\].at"),
+                       ({"type": "sit", "at": [1.0, 1.2], "frames": [9, 20], "descent_s": -1}, "contacts\\[0\\].descent_s"),
+                       ({"type": "touch", "at": [1.0, 1.2], "frames": [9, 20], "descent_s": 1}, "only a sit")]:
         with pytest.raises(ValueError, match=match):
             contact_keyframes(room, [bad], 40)
 
@@ -168,7 +188,8 @@ def test_scene_presets_load_and_resolve(room):
     chair = presets["scene_chair_sit"]
     spec = chair.control_spec(room)
     assert spec.length == 196 and {"pelvis", "left_knee", "right_knee"} <= set(spec.joints)
-    assert spec.joints["pelvis"][0].y == pytest.approx(SEAT_HEIGHT + SIT_PELVIS_OFFSET)
+    seated = {k.frame: k.y for k in spec.joints["pelvis"]}
+    assert seated[110] == pytest.approx(SEAT_HEIGHT + SIT_PELVIS_OFFSET) and seated[86] == pytest.approx(STAND_PELVIS_HEIGHT)
     assert any(c.type == "no_penetration" for c in spec.constraints)
     assert not any(c.type == "no_penetration" for c in chair.control_spec(room, scene_terms=False).constraints)
     with pytest.raises(ValueError, match="not found"):
@@ -188,10 +209,16 @@ def test_chair_preset_sits_on_the_seat_without_entering_the_chair(room):
     sat = j[115:191, 0]                                    # settled on the seat
     np.testing.assert_allclose(sat[:, [0, 2]], np.broadcast_to(seat[[0, 2]], (len(sat), 2)), atol=0.03)
     np.testing.assert_allclose(sat[:, 1] - seat[1], SIT_PELVIS_OFFSET, atol=0.03)
+    # a person lowering themselves, not a drop: from standing height to the seat in >= 0.6 s,
+    # the pelvis never sinking faster than 0.7 m/s (before the descent keys: 38 cm in 5 frames)
+    down = np.flatnonzero(j[:, 0, 1] < 0.9)[0], np.flatnonzero(j[:, 0, 1] < seat[1] + SIT_PELVIS_OFFSET + 0.03)[0]
+    assert (down[1] - down[0]) / FPS >= 0.6, down
+    assert np.diff(j[:, 0, 1]).min() * FPS > -0.7
     legs = j[:, [JOINT_INDEX[n] for n in LEGS]]
     sd = room.signed_distance(legs.reshape(-1, 3)).reshape(legs.shape[:2])
     assert (sd >= 0).all(), float(sd.min())
-    assert all(r["frames_violated"] == 0 for r in res.constraint_report[0])
+    # the body's 3 cm clearance may be grazed (a seated elbow beside the armrest), never used up
+    assert all(r["max_depth_m"] < 0.02 for r in res.constraint_report[0]), res.constraint_report[0]
 
 
 def test_cli_generate_scene(tmp_path, capsys):
