@@ -150,7 +150,11 @@ def load_checkpoint(directory: str | Path = DEFAULT_CHECKPOINT_DIR, device: str 
         if not (directory / name).is_file():
             raise ValueError(f"checkpoint {directory}: {name} not found")
     model = CMDM(model_config)
-    model.load_weights(load_file(str(directory / WEIGHTS_FILE)), source=str(directory / WEIGHTS_FILE))
+    try:
+        weights = load_file(str(directory / WEIGHTS_FILE))
+    except Exception as err:  # noqa: BLE001 - safetensors raises its own SafetensorError (truncated, garbage)
+        raise ValueError(f"checkpoint {directory}: {WEIGHTS_FILE} is corrupt or truncated ({err})") from None
+    model.load_weights(weights, source=str(directory / WEIGHTS_FILE))
     training = None
     if (directory / TRAINING_FILE).is_file():
         training = json.loads((directory / TRAINING_FILE).read_text())

@@ -158,7 +158,10 @@ class RetrievalBank:
         if feature_norm is not None and meta.get("fingerprint") != stats_fingerprint(feature_norm):
             raise ValueError(f"retrieval bank: {meta_path} was built for another model (feature statistics "
                              f"fingerprint {meta.get('fingerprint')} != {stats_fingerprint(feature_norm)})")
-        t = load_file(str(weights_path))
+        try:
+            t = load_file(str(weights_path))
+        except Exception as err:  # noqa: BLE001 - safetensors raises its own SafetensorError (truncated, garbage)
+            raise ValueError(f"retrieval bank: {weights_path} is corrupt or truncated ({err})") from None
         return cls(t["pelvis"].numpy(), t["local"].numpy(), t["offsets"].numpy(), list(meta["clip_ids"]),
                    list(meta["captions"]), t["caption_clip"].numpy(), t["caption_mirror"].numpy().astype(bool),
                    t["caption_emb"], meta["text_encoder"], meta["fingerprint"])

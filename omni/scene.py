@@ -19,6 +19,8 @@ Two distances, one meaning (> 0 outside, < 0 inside, metres):
 from __future__ import annotations
 
 import hashlib
+import io
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -147,24 +149,40 @@ class Scene:
             raise ValueError(f"scene {label}: {size / 2**20:.1f} MB is more than the {max_bytes / 2**20:g} MB limit")
         import trimesh
 
+        suffix = p.suffix.lower()
+        data = p.read_bytes()
+        if suffix in (".glb", ".gltf"):
+            _check_gltf(data, suffix, label)
         try:
-            loaded = trimesh.load(str(p), file_type=p.suffix.lower().lstrip("."), force="scene", process=False)
+            # From memory with no resolver: nothing the file names (glTF buffers, OBJ mtllib) is
+            # read from the server's disk, and trimesh's messages carry no server path.
+            loaded = trimesh.load(io.BytesIO(data), file_type=suffix.lstrip("."), force="scene", process=False,
+                                  resolver=None)
+            parts = []
+            for node in loaded.graph.nodes_geometry:
+                transform, gname = loaded.graph[node]
+                geom = loaded.geometry.get(gname)
+                if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
+                    continue
+                vertices, faces = np.asarray(geom.vertices, np.float64), np.asarray(geom.faces, np.int64)
+                if not np.isfinite(vertices).all() or not np.isfinite(np.asarray(transform, np.float64)).all():
+                    raise ValueError(f"scene {label}: has NaN or infinite vertices")
+                if faces.ndim != 2 or faces.shape[1] != 3 or faces.min() < 0 or faces.max() >= len(vertices):
+                    raise ValueError(f"scene {label}: a face refers to a vertex the file does not have")
+                mesh = geom.copy()
+                mesh.apply_transform(transform)
+                mesh.merge_vertices(merge_tex=True, merge_norm=True)
+                part = str(node)[len("scene_"):] if str(node).startswith("scene_") else str(node)  # our own GLBs
+                parts.append(ScenePart(part[:80], np.asarray(mesh.vertices, np.float64),
+                                       np.asarray(mesh.faces, np.int64), _part_color(geom, len(parts))))
+                if sum(len(q.faces) for q in parts) > MAX_SCENE_FACES:
+                    raise ValueError(f"scene {label}: more than {MAX_SCENE_FACES:,} triangles")
+        except ValueError as err:
+            if str(err).startswith(f"scene {label}:"):
+                raise
+            raise ValueError(f"scene {label}: not a readable mesh file (ValueError: {str(err)[:120]})") from None
         except Exception as err:  # noqa: BLE001 - trimesh raises many kinds for a broken file
             raise ValueError(f"scene {label}: not a readable mesh file ({type(err).__name__}: {str(err)[:120]})") from None
-        parts = []
-        for node in loaded.graph.nodes_geometry:
-            transform, gname = loaded.graph[node]
-            geom = loaded.geometry.get(gname)
-            if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
-                continue
-            mesh = geom.copy()
-            mesh.apply_transform(transform)
-            mesh.merge_vertices(merge_tex=True, merge_norm=True)
-            part = str(node)[len("scene_"):] if str(node).startswith("scene_") else str(node)  # our own GLBs
-            parts.append(ScenePart(part, np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64),
-                                   _part_color(geom, len(parts))))
-            if sum(len(q.faces) for q in parts) > MAX_SCENE_FACES:
-                raise ValueError(f"scene {label}: more than {MAX_SCENE_FACES:,} triangles")
         if not parts:
             raise ValueError(f"scene {label}: contains no triangle mesh")
         scene = cls(parts, Path(label).stem)
@@ -344,6 +362,42 @@ class Scene:
 def load_scene(path: str | Path, name: str | None = None) -> Scene:
     """Shorthand for :meth:`Scene.load`."""
     return Scene.load(path, name)
+
+
+# ---------------------------------------------------------------------------- file checks
+def _check_gltf(data: bytes, suffix: str, label: str) -> None:
+    """Refuse a GLB / glTF whose container lies about its sizes or that names other files
+    (``buffers[i].uri`` / ``images[i].uri`` other than embedded ``data:``): an upload is one
+    file, and nothing on the server's disk may be read in its name."""
+    if suffix == ".glb":
+        if len(data) < 20 or data[:4] != b"glTF":
+            raise ValueError(f"scene {label}: not a readable mesh file (no GLB header)")
+        total, json_len = int.from_bytes(data[8:12], "little"), int.from_bytes(data[12:16], "little")
+        if total > len(data) or json_len > len(data) - 20 or data[16:20] != b"JSON":
+            raise ValueError(f"scene {label}: not a readable mesh file (the GLB header claims {total:,} bytes with a "
+                             f"{json_len:,}-byte JSON chunk but the file has {len(data):,}: truncated or corrupt)")
+        doc_bytes = data[20:20 + json_len]
+    else:
+        doc_bytes = data
+    try:
+        doc = json.loads(doc_bytes)
+    except (ValueError, RecursionError):
+        raise ValueError(f"scene {label}: not a readable mesh file (malformed glTF JSON)") from None
+    if not isinstance(doc, dict):
+        raise ValueError(f"scene {label}: not a readable mesh file (the glTF JSON is not an object)")
+    for key in ("buffers", "images"):
+        items = doc.get(key) or []
+        if not isinstance(items, list):
+            raise ValueError(f"scene {label}: glTF {key} must be a list")
+        for i, item in enumerate(items):
+            uri = item.get("uri") if isinstance(item, dict) else None
+            if uri is not None and not (isinstance(uri, str) and uri.startswith("data:")):
+                raise ValueError(f"scene {label}: glTF {key}[{i}].uri names another file ({str(uri)[:60]!r}); "
+                                 "upload a .glb, or a .gltf with its data embedded")
+            length = item.get("byteLength") if isinstance(item, dict) and key == "buffers" else 0
+            if not isinstance(length, int) or isinstance(length, bool) or not 0 <= length <= len(data):
+                raise ValueError(f"scene {label}: glTF buffers[{i}].byteLength {length!r} does not fit in the "
+                                 f"{len(data):,}-byte file")
 
 
 # ---------------------------------------------------------------------------- geometry kernels

@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import html
 import json
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -98,9 +99,13 @@ def import_upload(path: Any, joint_map: str | None, store: Any, name: str | None
     report = json.loads(_public(json.dumps(motion.report.to_dict()), str(p), name))
     report["source"] = name
     folder = store.new_folder("exports")
-    npy = write_npy(folder / "motion.npy", motion.joints)
-    placed, _ = model_frame(motion.joints[:MAX_FRAMES * 3], origin=0)
-    glb = write_glb(folder / "motion.glb", placed.astype(np.float32), fps=FPS)
+    try:
+        npy = write_npy(folder / "motion.npy", motion.joints)
+        placed, _ = model_frame(motion.joints[:MAX_FRAMES * 3], origin=0)
+        glb = write_glb(folder / "motion.glb", placed.astype(np.float32), fps=FPS)
+    except ValueError as e:   # imported, but not a body we can show (e.g. a zero-length bone)
+        shutil.rmtree(folder, ignore_errors=True)
+        raise ValueError(f"{name}: {_public(str(e), str(p), name)}") from None
     return {"npy": str(npy), "glb": str(glb), "name": name, "frames": motion.num_frames,
             "seconds": round(motion.duration, 2), "report": report,
             "summary": _public(motion.report.summary(), str(p), name)}

@@ -2,7 +2,11 @@
 
 ``read_bvh`` accepts 3- or 6-channel joints (or any subset of position channels), any rotation
 order per joint, End Sites, plain text or gzip, and raises ``ValueError`` naming the file and
-line of anything malformed.
+line of anything malformed. Its work is bounded whatever the file claims: at most
+``MAX_BVH_BYTES`` of text (a gzip bomb stops there), ``MAX_BVH_JOINTS`` joints (End Sites
+included), ``MAX_BVH_SAMPLES`` frames x joints (what forward kinematics allocates); nothing is sized by
+the ``Frames:`` header before the numbers back it, so a header claiming 2e9 frames costs
+nothing (benchmarks/fuzz_uploads.py).
 
 Semantics (the standard BVH ones, as Blender / MotionBuilder read them):
 
@@ -32,6 +36,10 @@ _CHANNEL_CANON = {
     "xrotation": "Xrotation", "yrotation": "Yrotation", "zrotation": "Zrotation",
 }
 END_SITE_SUFFIX = "_End"
+MAX_BVH_BYTES: int = 32 * 2**20        # text after gzip; the largest take of ../shared/mocap has 2.4 MB
+MAX_BVH_JOINTS: int = 1024             # joints and End Sites; rigs with fingers and face have ~200
+MAX_BVH_SAMPLES: int = 8_000_000       # frames x joints: forward kinematics holds ~200 bytes each
+_FK_CHUNK = 4096                       # frames per forward-kinematics batch (bounds the temporaries)
 
 
 @dataclass
@@ -93,7 +101,12 @@ class Bvh:
             (F, J, 3) float64 (F = K when ``frames`` is given).
         """
         motion = self.motion if frames is None else self.motion[np.asarray(frames, dtype=np.int64)]
-        return _forward_kinematics(self, motion)
+        if len(motion) <= _FK_CHUNK:
+            return _forward_kinematics(self, motion)
+        out = np.empty((len(motion), self.num_joints, 3))
+        for i in range(0, len(motion), _FK_CHUNK):
+            out[i:i + _FK_CHUNK] = _forward_kinematics(self, motion[i:i + _FK_CHUNK])
+        return out
 
     @property
     def num_frames(self) -> int:
@@ -165,18 +178,32 @@ def _axis_rotation(axis: int, angle: np.ndarray) -> np.ndarray:
 
 
 def _read_text(path: Path) -> str:
+    """The file's text (gzip detected by its magic bytes, not the suffix, so a mis-named file
+    still reads), at most ``MAX_BVH_BYTES`` of it: reading stops there, so a small gzip bomb
+    never inflates in memory."""
     if not path.is_file():
         raise ValueError(f"{path}: BVH file not found")
     with open(path, "rb") as fh:
         magic = fh.read(2)
+    packed = magic == b"\x1f\x8b"
+    too_large = f"{path}: more than {MAX_BVH_BYTES // 2**20} MB of BVH text{' once decompressed' * packed}: too large to import"
     try:
-        # Detect gzip by its magic bytes, not the suffix, so a mis-named file still reads.
-        if magic == b"\x1f\x8b":
-            with gzip.open(path, "rt", encoding="utf-8", errors="replace") as fh:
-                return fh.read()
-        return path.read_text(encoding="utf-8", errors="replace")
+        if not packed:
+            if path.stat().st_size > MAX_BVH_BYTES:
+                raise ValueError(too_large)
+            raw = path.read_bytes()
+        else:
+            chunks, total = [], 0
+            with gzip.open(path, "rb") as fh:
+                while chunk := fh.read(2**20):       # chunked: read(n) would reserve n bytes up front
+                    total += len(chunk)
+                    if total > MAX_BVH_BYTES:
+                        raise ValueError(too_large)
+                    chunks.append(chunk)
+            raw = b"".join(chunks)
     except (OSError, EOFError) as exc:
         raise ValueError(f"{path}: cannot read BVH file ({exc})") from exc
+    return raw.decode("utf-8", errors="replace")
 
 
 def read_bvh(path: str | os.PathLike) -> Bvh:
@@ -197,7 +224,9 @@ def read_bvh(path: str | os.PathLike) -> Bvh:
     joints = _parse_hierarchy(path, header_lines)
     motion_line0 = text.count("\n", 0, match.end()) + 1  # 1-based line number of the MOTION keyword
     n_channels = sum(len(j["channels"]) for j in joints)
-    motion, frame_time = _parse_motion(path, text[match.end():], motion_line0, n_channels)
+    if n_channels == 0:
+        raise ValueError(f"{path}: the HIERARCHY declares no CHANNELS: there is no motion to read")
+    motion, frame_time = _parse_motion(path, text[match.end():], motion_line0, n_channels, len(joints))
     return Bvh(
         joint_names=[j["name"] for j in joints],
         parents=np.array([j["parent"] for j in joints], dtype=np.int64),
@@ -246,7 +275,9 @@ def _parse_hierarchy(path: Path, lines: list[str]) -> list[dict]:
                     raise ValueError(f"{where}: {tokens[0]} without a name")
                 name = " ".join(tokens[1:])
             if name in names:
-                raise ValueError(f"{where}: duplicate joint name {name!r}")
+                raise ValueError(f"{where}: duplicate joint name {name[:80]!r}")
+            if len(joints) >= MAX_BVH_JOINTS:
+                raise ValueError(f"{where}: more than {MAX_BVH_JOINTS} joints (End Sites included): not a body rig")
             names.add(name)
             pending = {"name": name, "parent": stack[-1] if stack else -1, "offset": None,
                        "channels": [], "end": is_end, "line": lineno}
@@ -312,7 +343,8 @@ def _numbers(tokens: list[str], where: str, what: str) -> list[float]:
     return values
 
 
-def _parse_motion(path: Path, block: str, motion_line: int, n_channels: int) -> tuple[np.ndarray, float]:
+def _parse_motion(path: Path, block: str, motion_line: int, n_channels: int, n_joints: int
+                  ) -> tuple[np.ndarray, float]:
     """Parse ``Frames:``, ``Frame Time:`` and the numbers; returns ((F, C) float64, frame_time)."""
     lines = block.split("\n")
     # lines[0] is the remainder of the MOTION line itself; headers follow.
@@ -357,10 +389,12 @@ def _parse_motion(path: Path, block: str, motion_line: int, n_channels: int) -> 
             f"{path}: MOTION holds {0 if values is None else values.size} numbers, "
             f"expected {n_frames} frames x {n_channels} channels = {expected}"
         )
-    if n_channels == 0:
-        motion = np.zeros((n_frames, 0))
-    else:
-        motion = values.reshape(n_frames, n_channels)
+    # Only now is the Frames: header backed by numbers (nothing above is sized by it, so a header
+    # claiming 2e9 frames costs nothing); forward kinematics will hold frames x joints samples.
+    if n_frames * n_joints > MAX_BVH_SAMPLES:
+        raise ValueError(f"{path}: {n_frames:,} frames x {n_joints} joints is more than {MAX_BVH_SAMPLES:,}: "
+                         "cut the take into shorter files")
+    motion = values.reshape(n_frames, n_channels)
     if not np.isfinite(motion).all():
         frame = int(np.argwhere(~np.isfinite(motion))[0, 0])
         raise ValueError(f"{path}: NaN or inf in frame {frame} (near line {_frame_line(lines, first_data, motion_line, frame)})")

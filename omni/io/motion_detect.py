@@ -46,7 +46,7 @@ class UpAxis:
 
 def up_axis(name: str) -> UpAxis:
     """The :class:`UpAxis` for a given name (``"y"``/``"+y"``, ``"z"``, ``"-z"``...)."""
-    key = name.strip().lower()
+    key = name.strip().lower() if isinstance(name, str) else ""
     key = key if key[:1] in "+-" else "+" + key
     if key not in _UP_ROTATIONS:
         raise ValueError(f"up_axis: {name!r} is not one of {', '.join(UP_AXES)}")

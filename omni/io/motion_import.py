@@ -36,6 +36,7 @@ from omni.io.skeleton_map import resolve_joint_map
 from omni.motion import skeleton as sk
 
 FLOOR_MODES = ("auto", "lowest_foot", "keep")
+MAX_IMPORT_FRAMES: int = 72_000       # frames after resampling: an hour at 20 fps (~40 MB of joints)
 BVH_MAGIC = ("HIERARCHY",)
 
 
@@ -162,8 +163,16 @@ def _finish(joints: np.ndarray, src_fps: float, fps: float | None, where: str, *
             raise ValueError(f"{where}: scale={scale} makes the body {metres:.3g} m tall, not a human height")
     height = estimate_stature(joints) * scale
     joints = joints * scale
+    if not np.isfinite(joints).all():    # huge OFFSETs or values overflow forward kinematics
+        t = int(np.argwhere(~np.isfinite(joints))[0, 0])
+        raise ValueError(f"{where}: joint positions overflow to NaN or inf at frame {t} (absurd OFFSET or channel values)")
     out_fps = src_fps if fps is None else float(fps)
     if fps is not None:
+        frames_out = (len(joints) - 1) * out_fps / src_fps + 1
+        if frames_out > MAX_IMPORT_FRAMES:   # before resample allocates them
+            raise ValueError(f"{where}: {len(joints)} frames at {src_fps:.6g} fps resampled to {out_fps:g} fps are "
+                             f"{frames_out:,.0f} frames, more than {MAX_IMPORT_FRAMES:,}: check the frame rate "
+                             "(the BVH's Frame Time or fps=)")
         joints = resample(joints, src_fps, out_fps)
     if len(joints) < 2:
         raise ValueError(f"{where}: fewer than 2 frames after resampling to {out_fps:g} fps")
@@ -266,6 +275,38 @@ def _npy_layout(arr: np.ndarray, where: str, sample: int) -> tuple[np.ndarray, s
     raise ValueError(f"{where}: expected joints (T, 22, 3) or 263-d features (T, 263), got an array of shape {shape}")
 
 
+def _read_npy(path: Path, where: str) -> np.ndarray:
+    """A plain numeric array from a .npy file. The header is read and checked first (version,
+    dtype, and a shape the file's bytes can hold), so a crafted header neither unpickles
+    anything nor allocates what it claims."""
+    from numpy.lib import format as npy_format
+
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as fh:
+            version = npy_format.read_magic(fh)
+            if version not in ((1, 0), (2, 0)):
+                raise ValueError(f"version {version[0]}.{version[1]} is not supported")
+            read_header = npy_format.read_array_header_1_0 if version == (1, 0) else npy_format.read_array_header_2_0
+            shape, _, dtype = read_header(fh)
+            data_bytes = size - fh.tell()
+    except OSError as exc:
+        raise ValueError(f"{where}: cannot read .npy ({exc.strerror or exc})") from None
+    except Exception as exc:  # noqa: BLE001 - numpy's header parser raises ValueError, TokenError, SyntaxError...
+        raise ValueError(f"{where}: not a valid .npy file ({type(exc).__name__}: {str(exc)[:120]})") from None
+    if dtype.hasobject:
+        raise ValueError(f"{where}: not a plain numeric .npy (an object array, which needs pickle: never loaded)")
+    if not np.issubdtype(dtype, np.number):
+        raise ValueError(f"{where}: expected a numeric array, got dtype {dtype}")
+    if int(np.prod(shape, dtype=object)) * dtype.itemsize > data_bytes:
+        raise ValueError(f"{where}: the header says shape {shape} of {dtype} but the file holds only "
+                         f"{data_bytes:,} bytes of data (truncated?)")
+    try:
+        return np.load(path, allow_pickle=False)
+    except (OSError, EOFError, ValueError) as exc:
+        raise ValueError(f"{where}: cannot read .npy ({str(exc)[:120]})") from None
+
+
 def import_npy(path: str | os.PathLike, fps: float | None = 20, *, src_fps: float = sk.FPS, sample: int = 0,
                scale: float | None = None, up_axis: str | None = None, floor: str = "auto") -> ImportedMotion:
     """A NumPy motion (joints or 263-d features, see the module docstring) with its report.
@@ -280,14 +321,7 @@ def import_npy(path: str | os.PathLike, fps: float | None = 20, *, src_fps: floa
     if floor not in FLOOR_MODES:
         raise ValueError(f"floor must be one of {', '.join(FLOOR_MODES)}, got {floor!r}")
     where = str(path)
-    try:
-        arr = np.load(path, allow_pickle=False)
-    except ValueError as exc:   # object arrays need pickle: never for untrusted files
-        raise ValueError(f"{where}: not a plain numeric .npy ({exc})") from None
-    except (OSError, EOFError) as exc:
-        raise ValueError(f"{where}: cannot read .npy ({exc})") from None
-    if not isinstance(arr, np.ndarray) or not np.issubdtype(arr.dtype, np.number):
-        raise ValueError(f"{where}: expected a numeric array, got dtype {getattr(arr, 'dtype', type(arr).__name__)}")
+    arr = _read_npy(Path(path), where)
     data, fmt, layout = _npy_layout(arr, where, sample)
     data = np.asarray(data, dtype=np.float64)
     if len(data) < 2:
