@@ -377,7 +377,7 @@ def test_history_show_reload_compare(tmp_path: Path) -> None:
     assert pick["visible"] is True and model.endswith("motion_1.glb")
     assert "| var. 1 | var. 2 |" in md and "| keyframes | 1 | 1 |" in md     # a column per variation
     assert kf[0][:5] == [1, "right_wrist", 12, 0.6, "y"]                     # per-keyframe error table
-    assert len(files) == 2 + 2 + 3 and all(Path(f).is_file() for f in files)
+    assert len(files) == 2 * 4 + 3 and all(Path(f).is_file() for f in files)   # GLB BVH MP4 GIF per variation
     n_inputs = 6 + 6 + 5
     reloaded = history.on_reload(records, history.label(records[1]), n_inputs)
     assert reloaded[:5] == ["a person waves", 1.5, 1, 2, "fast"] and reloaded[8] == "2"   # guidance_iters knob

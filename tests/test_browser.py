@@ -98,7 +98,12 @@ def pick_preset(pg, name: str) -> None:
 def generate(pg, timeout: float = 60_000) -> None:
     from playwright.sync_api import expect
 
+    # The previous run's "done" may still be on the page when the click lands: wait for this run's
+    # own result too (the metrics header names a run id other than the previous one).
+    old = re.search(r"Run ([0-9a-f]{8})", pg.locator("#omni-metrics").inner_text())
+    new_run = re.compile(rf"Run (?!{old.group(1) if old else 'x'})[0-9a-f]{{8}}")
     pg.locator("#omni-generate").click()
+    expect(pg.locator("#omni-metrics")).to_contain_text(new_run, timeout=timeout)
     expect(pg.locator("#omni-progress")).to_contain_text("done", timeout=timeout)
 
 

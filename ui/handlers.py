@@ -39,7 +39,7 @@ def state_html(state: RunState) -> str:
             return progress_html("running", "starting…")
         return progress_html("running", f"denoising step {state.step} / {state.total}", state.step, state.total)
     if state.phase == EXPORTING:
-        return progress_html("running", "writing GLB / BVH / NPY…", state.total, state.total)
+        return progress_html("running", "writing GLB / BVH / MP4 / GIF…", state.total, state.total)
     if state.phase == DONE:
         rec = state.record
         steps = rec.settings.get("steps", state.total) if rec else state.total

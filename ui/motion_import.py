@@ -305,7 +305,7 @@ class MotionImportCard:
                 upd: dict[Any, Any] = {v.e_progress: _state_text(state)}
                 if state.phase == "done" and state.record is not None:
                     rec = state.record
-                    upd.update({v.e_fresh: rec.glb[0], v.e_files: [*rec.glb, *rec.bvh, rec.npy, rec.control_json,
+                    upd.update({v.e_fresh: rec.glb[0], v.e_files: [*rec.glb, *rec.bvh, *rec.mp4, *rec.gif, rec.npy, rec.control_json,
                                                                    rec.metrics_json],
                                 v.e_report: _edit_markdown(rec.settings.get("motion_edit", {}), rec.metrics)})
                 yield upd
@@ -348,7 +348,7 @@ def _state_text(state: Any) -> str:
     if state.phase == "running":
         return f"<span class='omni-sub'>denoising step {state.step} / {state.total}</span>"
     if state.phase == "exporting":
-        return "<span class='omni-sub'>writing GLB / BVH / NPY…</span>"
+        return "<span class='omni-sub'>writing GLB / BVH / MP4 / GIF…</span>"
     if state.phase == "done":
         return "<span class='omni-ok'>✓ done: the kept part is the upload's, the rest generated</span>"
     if state.phase == "cancelled":

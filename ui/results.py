@@ -98,7 +98,7 @@ def render_result() -> ResultCell:
                                      max_height=240, elem_id="omni-kf-errors", wrap=True)
         with gr.Column(scale=3, min_width=300):
             trajectories = gr.Plot(label="Trajectories vs targets", elem_id="omni-trajectories")
-    files = gr.File(label="Downloads: GLB, BVH, joints .npy, control JSON, metrics JSON", file_count="multiple",
+    files = gr.File(label="Downloads: GLB rig, BVH, MP4, GIF, joints .npy, control JSON, metrics JSON", file_count="multiple",
                     interactive=False, elem_id="omni-downloads")
     return ResultCell(pick, model, metrics, keyframes, trajectories, files)
 
@@ -176,7 +176,8 @@ def model_value(rec: dict[str, Any] | None, choice: str | None = None) -> Any:
 def detail_views(rec: dict[str, Any]) -> list[Any]:
     """Values for ``ResultCell.details`` (variation picker, metrics, keyframe table, trajectories, downloads)."""
     choices = variation_choices(rec)
-    files = [*rec["glb"], *rec["bvh"], rec["npy"], rec["control_json"], rec["metrics_json"]]
+    files = [*rec["glb"], *rec["bvh"], *rec.get("mp4", []), *rec.get("gif", []), rec["npy"], rec["control_json"],
+             rec["metrics_json"]]
     return [gr.update(choices=choices, value=choices[0], visible=len(choices) > 1),
             metrics_markdown(rec), keyframe_rows(rec), record_figure(rec), files]
 

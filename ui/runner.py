@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -16,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from omni.export import write_glb, write_npy
+from omni.export.video import write_videos
 from omni.io.bvh import write_bvh
 from omni.motion.skeleton import FPS
 from ui.control_model import parse_control_text, seconds_to_frames
@@ -26,7 +28,7 @@ MAX_VARIATIONS: int = 4
 MAX_PROMPT_CHARS: int = 500
 MAX_SEED: int = 2**31 - 1
 
-__all__ = ["PRESETS", "MAX_VARIATIONS", "RunRequest", "RunRecord", "make_request", "export_result"]
+__all__ = ["PRESETS", "MAX_VARIATIONS", "RunRequest", "RunRecord", "make_request", "export_result", "run_videos"]
 
 
 @dataclass(frozen=True)
@@ -126,6 +128,8 @@ class RunRecord:
     keyframe_errors: list[list[dict[str, Any]]]
     settings: dict[str, Any]
     seconds: float
+    mp4: list[str] = field(default_factory=list)    # rendered video per variation (omni.export.video)
+    gif: list[str] = field(default_factory=list)
 
     def summary(self) -> dict[str, Any]:
         """JSON-able summary (the API's metrics payload)."""
@@ -167,7 +171,7 @@ def _public_settings(settings: dict[str, Any]) -> dict[str, Any]:
 
 
 def export_result(result: Any, request: RunRequest, store: OutputStore, seconds: float) -> RunRecord:
-    """Write GLB + BVH per variation, joints .npy, control JSON and metrics JSON as one run folder.
+    """Write GLB + BVH + MP4 + GIF per variation, joints .npy, control JSON and metrics JSON as one run folder.
 
     The folder appears complete or not at all (``OutputStore.new_run``); OSError (a full disk)
     propagates after the partial folder is removed.
@@ -184,6 +188,8 @@ def export_result(result: Any, request: RunRequest, store: OutputStore, seconds:
         for i in range(n):
             write_glb(staging / f"motion_{i + 1}.glb", joints[i], target, mask, fps=result.fps, scene=scene)
             write_bvh(staging / f"motion_{i + 1}.bvh", joints[i], fps=result.fps)
+            write_videos(joints[i], target, mask, fps=result.fps, mp4=staging / f"motion_{i + 1}.mp4",
+                         gif=staging / f"motion_{i + 1}.gif", title=request.prompt or None)
         write_npy(staging / "joints.npy", joints)
         control = {"joints": {}} if request.control is None else request.control
         (staging / "control.json").write_text(json.dumps({**control, "text": request.prompt}, indent=1))
@@ -192,6 +198,29 @@ def export_result(result: Any, request: RunRequest, store: OutputStore, seconds:
                            bvh=[str(final / f"motion_{i + 1}.bvh") for i in range(n)],
                            npy=str(final / "joints.npy"), control_json=str(final / "control.json"),
                            metrics_json=str(final / "metrics.json"), metrics=metrics, keyframe_errors=errors,
-                           settings=settings, seconds=seconds)
+                           settings=settings, seconds=seconds,
+                           mp4=[str(final / f"motion_{i + 1}.mp4") for i in range(n)],
+                           gif=[str(final / f"motion_{i + 1}.gif") for i in range(n)])
         (staging / "metrics.json").write_text(json.dumps(record.summary(), indent=1))
     return record
+
+
+_RUN_ID = re.compile(r"run_\d{8}_\d{6}_[0-9a-f]{8}")   # ui.outputs.OutputStore.new_run's names, nothing else
+
+
+def run_videos(store: OutputStore, run_id: Any, variation: Any = 1) -> tuple[str, str]:
+    """(MP4, GIF) paths of a finished run's variation (1-based); ValueError naming the field.
+
+    ``run_id`` must be a run folder's exact name (the ``run_id`` of ``/generate``'s metrics), so
+    no path outside the outputs folder can be named.
+    """
+    if not isinstance(run_id, str) or not _RUN_ID.fullmatch(run_id.strip()):
+        raise ValueError(f"run_id: {str(run_id)[:60]!r} is not a run id (run_YYYYmmdd_HHMMSS_xxxxxxxx)")
+    folder = store.root / run_id.strip()
+    if not folder.is_dir():
+        raise ValueError(f"run_id: no run {run_id.strip()} on this server (runs are kept for a limited time)")
+    index = _int(variation, "variation", 1, MAX_VARIATIONS)
+    mp4, gif = folder / f"motion_{index}.mp4", folder / f"motion_{index}.gif"
+    if not mp4.is_file() or not gif.is_file():
+        raise ValueError(f"variation: run {run_id.strip()} has no video for variation {index}")
+    return str(mp4), str(gif)

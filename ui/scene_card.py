@@ -329,7 +329,7 @@ class SceneCard:
                 upd: dict[Any, Any] = {self.progress: state_text(state, 1)}
                 if state.phase == "done" and state.record is not None:
                     rec = state.record
-                    upd.update({self.fresh: rec.glb[0], self.files: [*rec.glb, *rec.bvh, rec.npy, rec.metrics_json],
+                    upd.update({self.fresh: rec.glb[0], self.files: [*rec.glb, *rec.bvh, *rec.mp4, *rec.gif, rec.npy, rec.metrics_json],
                                 self.report: penetration_markdown(rec.summary())})
                 yield upd
 

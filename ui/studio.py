@@ -26,14 +26,14 @@ from ui import editor as ed_mod
 from ui import history as hist_mod
 from ui.control_model import table_to_control, validation_report
 from ui.editor import Editor
-from ui.errors import note_user_error
+from ui.errors import note_user_error, user_error
 from ui.handlers import api_generate, cancel_ui, generate_ui
 from ui.knobs import KNOBS, PRESETS, preset_summary
 from ui.lifecycle import Engine
 from ui.outputs import OutputStore
 from ui.presets import CATEGORIES, Preset, load_presets
 from ui.results import model_value, render_result, render_run
-from ui.runner import MAX_VARIATIONS, make_request
+from ui.runner import MAX_VARIATIONS, make_request, run_videos
 
 STATIC = Path(__file__).resolve().parents[1] / "static"
 # Runs of /generate and of the Generate button share one queue: the model is one.
@@ -340,3 +340,19 @@ def _wire_api(demo: gr.Blocks, engine: Engine, limit: int) -> None:
         return json.dumps(report)
 
     gr.api(validate_control, api_name="validate_control", concurrency_limit=None)
+
+    with gr.Column(visible=False):
+        v_run = gr.Textbox(label="run_id")
+        v_variation = gr.Number(label="variation", value=1, precision=0)
+        v_mp4, v_gif = gr.File(label="mp4"), gr.File(label="gif")
+        v_button = gr.Button("video")
+
+    def video(run_id: str, variation: int = 1, request: gr.Request = None) -> tuple[str, str]:
+        """The rendered videos of a finished run: (MP4, GIF) of variation ``variation`` (1-based).
+        run_id: the ``run_id`` of /generate's metrics JSON."""
+        try:
+            return run_videos(engine.store, run_id, variation)
+        except ValueError as e:
+            raise user_error("api /video", session_of(request), e) from None
+
+    v_button.click(video, [v_run, v_variation], [v_mp4, v_gif], api_name="video", concurrency_limit=None)

@@ -240,7 +240,7 @@ def state_text(state: Any, windows: int) -> str:
         return progress_html("running", f"window {w} / {windows} · step {state.step} / {state.total}",
                              state.step, state.total)
     if state.phase == "exporting":
-        return progress_html("running", "writing GLB / BVH / NPY…", state.total, state.total)
+        return progress_html("running", "writing GLB / BVH / MP4 / GIF…", state.total, state.total)
     if state.phase == "done":
         return progress_html("done", "✓ done", 1, 1)
     if state.phase == "cancelled":
@@ -378,7 +378,7 @@ class TimelineCard:
                 upd: dict[Any, Any] = {self.progress: state_text(state, windows)}
                 if state.phase == "done" and state.record is not None:
                     rec = state.record
-                    upd.update({self.fresh: rec.glb[0], self.files: [*rec.glb, *rec.bvh, rec.npy, rec.metrics_json],
+                    upd.update({self.fresh: rec.glb[0], self.files: [*rec.glb, *rec.bvh, *rec.mp4, *rec.gif, rec.npy, rec.metrics_json],
                                 self.report: report_markdown(rec.summary())})
                 yield upd
 
