@@ -7,7 +7,7 @@ import sys
 from .build import build_dataset, format_summary
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m omni.data", description="dataset tools")
     sub = parser.add_subparsers(dest="command", required=True)
     b = sub.add_parser("build", help="build a HumanML3D-layout dataset from the BVH mocap")
@@ -20,7 +20,11 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--seed", type=int, default=0, help="split / caption seed (default 0)")
     b.add_argument("--force", action="store_true", help="replace a non-empty output folder")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     try:
         summary = build_dataset(args.mocap, args.out, workers=args.workers, limit=args.limit, match=args.match,
                                 seed=args.seed, force=args.force, progress=not args.quiet)
