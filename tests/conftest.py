@@ -9,6 +9,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from ci_strict import pytest_runtest_makereport  # noqa: E402,F401  (CI=true: a skip is a failure)
 SHARED = Path(os.environ.get("OMNI_SHARED", ROOT.parent / "shared")).resolve()
 REFERENCE = SHARED / "reference"
 MOCAP = SHARED / "mocap"

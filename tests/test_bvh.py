@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import gzip
 import json
-import time
 from pathlib import Path
 
 import numpy as np
@@ -95,12 +94,7 @@ def test_gz_and_plain_text_read_identically(tmp_path: Path, mocap_dir: Path) -> 
     assert a.fps == pytest.approx(120, rel=1e-4) and a.num_frames == 344
 
 
-def test_parse_speed(mocap_dir: Path) -> None:
-    files = sorted((mocap_dir / "bandai/dataset-2/data").glob("*.bvh.gz"))[:40]
-    start = time.perf_counter()
-    for f in files:
-        read_bvh(f).forward_kinematics()
-    assert time.perf_counter() - start < 4.0  # ~0.3 s here: 1,614 files take ~13 s in all
+# Parse speed (40 takes read + FK): benchmarks/bench_kernels.py, not a timed test.
 
 
 # ---------------------------------------------------------------------------- retargeting

@@ -1,8 +1,6 @@
 """The HumanML3D motion core against the official reference arrays (spec §1)."""
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 import torch
@@ -86,13 +84,7 @@ def test_features_to_joints_gradient(ref):
     assert torch.isclose(g[10, 0], fd, rtol=1e-5, atol=1e-8)
 
 
-def test_features_to_joints_is_fast():
-    f = torch.randn(32, 196, 263) * 0.01
-    features_to_joints(f)
-    t0 = time.perf_counter()
-    for _ in range(5):
-        features_to_joints(f)
-    assert (time.perf_counter() - t0) / 5 < 0.25  # vectorised: ~10 ms on one core
+# features_to_joints speed (a 32 x 196-frame batch): benchmarks/bench_kernels.py, not a timed test.
 
 
 # --------------------------------------------------------------------------- joints -> features
