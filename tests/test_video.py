@@ -36,10 +36,10 @@ def test_mp4_and_gif_have_one_frame_per_motion_frame(tmp_path: Path) -> None:
     assert _probe_duration(mp4) == pytest.approx(T / fps, abs=0.06)
     reader = imageio_ffmpeg.read_frames(str(mp4))
     meta = next(reader)
-    assert meta["size"] == (640, 480) and meta["fps"] == pytest.approx(fps)
+    assert meta["size"] == (768, 432) and meta["fps"] == pytest.approx(fps)
     reader.close()
     with Image.open(gif) as im:
-        assert im.n_frames == T and im.size == (480, 360)
+        assert im.n_frames == T and im.size == (576, 324)
         durations = []
         for i in range(im.n_frames):
             im.seek(i)

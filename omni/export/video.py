@@ -3,14 +3,15 @@
 Each frame is drawn with Pillow (2x supersampled, then downscaled for smooth lines): a floor grid
 at y = 0, the skeleton's shadow, the trail of the controlled joints (the pelvis without control)
 up to the current frame, the control targets (a ring; a filled dot around its keyframe) and the
-stick skeleton coloured by body side, through one fixed perspective camera that frames the whole
-take. Pillow drawing keeps a 6 s take around a second on one core, where a matplotlib 3D figure
-per frame would take ten times longer.
+stick skeleton coloured by body side (a target's ring is drawn over it while it applies). One
+fixed perspective camera frames the whole take: from the front-right of the start pose, or across
+the travel for a take that walks more than a metre. Timings: ``benchmarks/bench_exports.py``.
 
 MP4: H.264 (yuv420p, playable in browsers and phones) through the ffmpeg binary that the
-``imageio-ffmpeg`` wheel ships; T frames at ``fps`` last ``T / fps`` seconds. GIF: Pillow, one
-shared palette, ``1000 / fps`` ms per frame, looping. ``write_videos`` renders once for both;
-every file is written atomically.
+``imageio-ffmpeg`` wheel ships, 768 x 432 (16:9, so a walk has room to travel); T frames at ``fps``
+last ``T / fps`` seconds. GIF: three quarters of that size, Pillow, one shared palette,
+``1000 / fps`` ms per frame, looping. ``write_videos`` renders once for both; every file is
+written atomically.
 """
 from __future__ import annotations
 
@@ -59,11 +60,28 @@ class _Camera:
         return np.stack([u, v], -1), depth
 
 
-def _fit_camera(points: np.ndarray, width: int, height: int) -> _Camera:
-    """The nearest camera from the front-right, slightly above, that sees every point (N, 3)."""
+def _camera_azimuth(pelvis: np.ndarray) -> float:
+    """Camera azimuth (radians about +y, 0 = on +z) for a pelvis path (T, 3).
+
+    The front-right view of the start pose, unless the take travels (> 1 m): then a view across
+    the travel, on the side nearer the front-right, so the path spans the picture's width
+    instead of running into its depth (where the figure would shrink with distance).
+    """
+    default = np.deg2rad(_AZIMUTH_DEG)
+    travel = pelvis[-1, [0, 2]] - pelvis[0, [0, 2]]
+    if np.linalg.norm(travel) < 1.0:
+        return float(default)
+    across = np.array([-travel[1], travel[0]])                       # (x, z) perpendicular to the travel
+    if across @ [np.sin(default), np.cos(default)] < 0:
+        across = -across
+    return float(np.arctan2(across[0], across[1]))
+
+
+def _fit_camera(points: np.ndarray, width: int, height: int, azimuth: float) -> _Camera:
+    """The nearest camera at ``azimuth``, slightly above, that sees every point (N, 3)."""
     lo, hi = points.min(0), points.max(0)
     centre = (lo + hi) / 2
-    az, el = np.deg2rad(_AZIMUTH_DEG), np.deg2rad(_ELEVATION_DEG)
+    az, el = azimuth, np.deg2rad(_ELEVATION_DEG)
     back = np.array([np.sin(az) * np.cos(el), np.sin(el), np.cos(az) * np.cos(el)])
     forward = -back
     right = np.cross(forward, [0.0, 1.0, 0.0])
@@ -96,7 +114,7 @@ def _check_size(width: int, height: int) -> None:
 
 
 def render_frames(joints: np.ndarray, target: np.ndarray | None = None, target_mask: np.ndarray | None = None,
-                  fps: float = 20, width: int = 640, height: int = 480, title: str | None = None
+                  fps: float = 20, width: int = 768, height: int = 432, title: str | None = None
                   ) -> Iterator[np.ndarray]:
     """Yield the video's frames, one per motion frame: (height, width, 3) uint8 RGB.
 
@@ -123,7 +141,7 @@ def render_frames(joints: np.ndarray, target: np.ndarray | None = None, target_m
     body = np.concatenate([joints.reshape(-1, 3), key_pos])
     ground = body.copy()
     ground[:, 1] = 0.0
-    cam = _fit_camera(np.concatenate([body, ground]), W, H)
+    cam = _fit_camera(np.concatenate([body, ground]), W, H, _camera_azimuth(joints[:, 0].astype(np.float64)))
 
     # Everything static is drawn once: background, grid, target rings.
     base = Image.new("RGB", (W, H), _COLORS["background"])
@@ -214,7 +232,7 @@ def _encode_gif(path: Path, frames: list[np.ndarray], fps: float) -> None:
 
 def write_videos(joints: np.ndarray, target: np.ndarray | None = None, target_mask: np.ndarray | None = None,
                  fps: float = 20, mp4: str | os.PathLike | None = None, gif: str | os.PathLike | None = None,
-                 title: str | None = None, width: int = 640, height: int = 480) -> list[Path]:
+                 title: str | None = None, width: int = 768, height: int = 432) -> list[Path]:
     """Render the motion once (:func:`render_frames`) and write it as an MP4 and / or a GIF.
 
     mp4: H.264, ``width`` x ``height``, T frames lasting T / fps seconds. gif: three quarters of
