@@ -136,6 +136,13 @@ def workdir(tmp_path_factory, mocap_dir: Path) -> Path:
     return d
 
 
+def reader_threads(default: int) -> int:
+    """Every core in CI (nothing else runs there); one on a shared dev machine."""
+    from ci_strict import ci_strict
+
+    return default if ci_strict() else 1
+
+
 @contextlib.contextmanager
 def inside(folder: Path):
     old = Path.cwd()
@@ -157,7 +164,7 @@ def test_python_blocks_run_as_written(workdir: Path) -> None:
     assert sum(API_URL in code for _, code in blocks) >= 2
     namespace: dict = {"__name__": "__readme__"}
     threads = torch.get_num_threads()
-    torch.set_num_threads(1)                      # the machine is shared
+    torch.set_num_threads(reader_threads(threads))
     try:
         with inside(workdir):
             for n, code in blocks:
@@ -230,7 +237,7 @@ def test_shell_commands_run_as_written(workdir: Path, capsys) -> None:
     blocks = [(n, code) for lang, n, code in fenced_blocks(README.read_text(encoding="utf-8")) if lang == "bash"]
     ran = []
     threads = torch.get_num_threads()
-    torch.set_num_threads(1)
+    torch.set_num_threads(reader_threads(threads))
     try:
         with inside(workdir):
             for n, code in blocks:
