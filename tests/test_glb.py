@@ -159,6 +159,31 @@ def test_rigid_motion_animates_rotations_only(tmp_path: Path) -> None:
     np.testing.assert_allclose(_joint_world(gl, 30)[:, :, :3, 3], joints, atol=1e-4)
 
 
+def test_nearly_rigid_bones_get_rotations_only_within_7mm(tmp_path: Path) -> None:
+    """Bones that drift by well under a millimetre: the rig keeps rotation channels only (plus the
+    root's translation), and FK of the file stays within the documented 7 mm."""
+    from omni.io.bvh_writer import solve_pose
+
+    loose = _motion(30)
+    pose = solve_pose(loose)
+    rng = np.random.default_rng(1)
+    joints = np.zeros((30, 22, 3))
+    rot = np.zeros((30, 22, 3, 3))
+    for j in range(22):
+        rot[:, j] = pose.local_rot[j] if j == 0 else rot[:, PARENTS[j]] @ pose.local_rot[j]
+        if j:
+            offset = pose.offsets[j] * (1 + rng.uniform(-1, 1, (30, 1)) * 0.4e-3 / np.linalg.norm(pose.offsets[j]))
+            joints[:, j] = joints[:, PARENTS[j]] + np.einsum("tab,tb->ta", rot[:, PARENTS[j]], offset)
+        else:
+            joints[:, 0] = loose[:, 0]
+    gl = pygltflib.GLTF2().load(str(write_glb(tmp_path / "n.glb", joints.astype(np.float32))))
+    names = [n.name for n in gl.nodes]
+    (anim,) = gl.animations
+    assert [names[c.target.node] for c in anim.channels if c.target.path == "translation"] == ["pelvis"]
+    err = np.linalg.norm(_joint_world(gl, 30)[:, :, :3, 3] - joints, axis=-1)
+    assert 1e-4 < err.max() < 0.007
+
+
 def test_collinear_branching_pose_still_exports(tmp_path: Path) -> None:
     """Hips and spine on one vertical line (a synthetic pose): the twist is undetermined, not an error."""
     joints = np.zeros((12, 22, 3), np.float32)

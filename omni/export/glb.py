@@ -9,7 +9,8 @@ Scene layout (all names are stable, tests and the studio rely on them):
     (the BVH export's, so both files carry the same bones) standing on y = 0. The animation
     gives every joint a *rotation* channel and the pelvis a *translation* channel; a joint whose
     bone length is not constant over the take (generated motions are not perfectly rigid) also
-    gets a translation channel, so every joint lands where it was generated.
+    gets a translation channel (bones within 1 mm of rigid do not: at most 7 mm off at a wrist), so
+    every joint lands where it was generated.
   - one marker node per control keyframe, named ``target_<joint>_f<frame>`` (optional): a static
     sphere at the target position (free axes take the generated joint's value at that frame),
     whose scale pulses around its keyframe (scale animation) so the viewer sees *when* it applies.
@@ -47,6 +48,11 @@ _UINT = g.UNSIGNED_INT
 _PULSE_FRAMES = 4
 # Above this many markers the pulse animation would dominate the file; markers stay static.
 _MAX_ANIMATED_MARKERS = 400
+# A bone whose length wanders less than this (m) is animated by rotation alone: retargeting tools
+# expect rotations only, and even the deepest chain (pelvis -> wrist, 7 bones) then stays within
+# 7 mm of the generated joints. Generated bones drift by about a millimetre; the BVH writer is
+# stricter (0.05 mm) because its readers cannot tell a position channel from an offset anyway.
+_RIG_RIGID_TOL = 1e-3
 
 _COLORS: dict[str, tuple[float, float, float, float]] = {
     "center": (0.95, 0.77, 0.30, 1.0),
@@ -240,13 +246,15 @@ def build_gltf(joints: np.ndarray, target: np.ndarray | None = None, target_mask
     # The rig: the BVH writer's rotation solve on one rest skeleton; the node rest pose is the bind pose.
     pose = solve_pose(joints)
     bind = bind_positions(pose.offsets)                        # (22, 3) joint positions, feet on y = 0
+    drift = np.abs(pose.local_t - pose.offsets).max(axis=(0, 2))   # (22,) m; the root's is its travel
+    drift[0] = np.inf
     joint_nodes = []
     for j, name in enumerate(JOINT_NAMES):
         rest = bind[0] if j == 0 else pose.offsets[j]
         n = b.node(name=name, translation=rest.tolist(), children=[])
         joint_nodes.append(n)
         animate(n, "rotation", _quaternions(pose.local_rot[j]))
-        if pose.needs_pos[j]:                                  # the root, and bones that change length
+        if drift[j] > _RIG_RIGID_TOL:                          # the root, and bones that change length
             animate(n, "translation", pose.local_t[:, j])
     for j in range(1, NUM_JOINTS):
         b.gltf.nodes[joint_nodes[PARENTS[j]]].children.append(joint_nodes[j])
