@@ -152,3 +152,19 @@ def test_every_gallery_file_is_a_valid_preset() -> None:
     for path in files:
         p = load_preset_file(path)
         assert p.prompt and p.length == round(json.loads(path.read_text())["settings"]["length_seconds"] * 20)
+
+
+def test_generate_scene_takes_a_preset_file_as_control(tmp_path, capsys):
+    """`generate-scene --scene MESH --control PRESET`: the preset's prompt, control, length and seed."""
+    from omni.__main__ import main
+
+    out = tmp_path / "room"
+    rc = main(["generate-scene", "--scene", str(ROOT / "examples/scenes/room.glb"),
+               "--control", str(ROOT / "examples/kick_point.json"), "--out", str(out),
+               "--random-init", "tiny", "--steps", "2"])
+    assert rc == 0, capsys.readouterr().err
+    kick = json.loads((ROOT / "examples/kick_point.json").read_text())
+    report = json.loads((out / "report.json").read_text())
+    assert report["text"] == kick["prompt"]
+    assert (report["settings"]["seed"], report["settings"]["length"]) == (kick["settings"]["seed"], 120)
+    assert np.load(out / "motion.npy").shape == (120, 22, 3)
