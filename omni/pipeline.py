@@ -4,7 +4,9 @@
     res = pipe.generate("a person walks in a circle", control="circle.json", preset="default")
     res.joints          # (N, T, 22, 3) float32 metres
 
-Presets bundle sampler, steps, CFG scale and the spatial-guidance config:
+Presets bundle sampler, steps, CFG scale and the spatial-guidance config, each one typed
+``omni.sampling.SamplingConfig`` (``PRESETS``) that refuses an override its sampler or guidance rule
+would ignore:
 
 | preset  | sampler | steps | cfg | guidance | start |
 |---|---|---|---|---|---|
