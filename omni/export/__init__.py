@@ -1,4 +1,5 @@
-"""Exporters: animated GLB (``omni.export.glb``), BVH (re-exported from ``omni.io.bvh``), NPY."""
+"""Exporters: the GLB rig (``omni.export.glb``, body in ``omni.export.body_mesh``), MP4 / GIF renders
+(``omni.export.video``), BVH (re-exported from ``omni.io.bvh``), NPY."""
 from __future__ import annotations
 
 import os
