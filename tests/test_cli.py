@@ -83,7 +83,7 @@ def test_generate_takes_a_gallery_preset_as_control(tmp_path, capsys):
     preset = json.loads((ROOT / "examples/pelvis_circle.json").read_text())
     out = tmp_path / "circle"
     rc = main(["generate", "--text", "a person walks in a circle", "--control", str(ROOT / "examples/pelvis_circle.json"),
-               "--out", str(out), "--num-samples", "2", "--random-init", "tiny", "--steps", "2"])
+               "--out", str(out), "--num-samples", "2", "--random-init", "tiny", "--steps", "2", "--no-video"])
     assert rc == 0, capsys.readouterr().err
     assert "preset file 'pelvis_circle': 98 keyframes, 196 frames, seed 10, preset default, 2 sample(s)" \
         in capsys.readouterr().out
@@ -97,7 +97,7 @@ def test_generate_takes_a_gallery_preset_as_control(tmp_path, capsys):
     # --preset-file: the preset's prompt when --text is not given; its control checked at its length
     out = tmp_path / "wave"
     rc = main(["generate", "--preset-file", str(ROOT / "examples/wave_right_hand.json"), "--out", str(out),
-               "--random-init", "tiny", "--steps", "2", "--seed", "3", "--preset", "fast"])
+               "--random-init", "tiny", "--steps", "2", "--seed", "3", "--preset", "fast", "--no-video"])
     assert rc == 0, capsys.readouterr().err
     wave = json.loads((ROOT / "examples/wave_right_hand.json").read_text())
     metrics = json.loads((out / "metrics.json").read_text())
