@@ -5,7 +5,10 @@ Playwright, no browser download; with ``CI=true`` a missing chromium fails inste
   status follow, generate the whole timeline with streamed window progress, get the 3D result;
 * scene upload: an OBJ built here is shown (info, 3D preview, top view); clicking the top view
   gives a surface point; a file that is not a mesh is refused with its name, and the page keeps
-  working.
+  working;
+* timeline in a scene: a path drawn in the sketcher stretched over the timeline's global time, a
+  scene chosen for the timeline with its keep-out constraint, generated with the constraint's
+  report.
 """
 from __future__ import annotations
 
@@ -54,9 +57,10 @@ def test_timeline_editor_add_reorder_resize_and_generate(page) -> None:
     # resize: edit the seconds cell of the first segment
     first_seconds = card.locator(".body-cell[data-row='0']").nth(1)   # gradio's virtual rows
     first_seconds.dblclick()
-    pg.keyboard.press("Control+A")
-    pg.keyboard.type("2")
-    pg.keyboard.press("Enter")
+    cell = first_seconds.locator("input, textarea").first      # wait for the cell's editor (a busy
+    expect(cell).to_be_visible(timeout=5_000)                  # machine: keys typed before it append)
+    cell.fill("2")
+    cell.press("Enter")
     expect(status).to_contain_text("4 segment(s), 19 s", timeout=10_000)
     # remove two segments to keep the run short, then generate the whole timeline
     for _ in range(2):
@@ -107,4 +111,47 @@ def test_scene_upload_top_view_and_bad_file(page, tmp_path) -> None:
     box.press_sequentially("stairs")
     box.press("Enter")
     expect(info).to_contain_text("stairs.glb", timeout=20_000)
+    assert not pg.errors, pg.errors
+
+
+def test_timeline_sketch_in_global_time_and_scene(page) -> None:
+    import re
+
+    from playwright.sync_api import expect
+
+    pg = page
+    pg.locator("#omni-sketcher circle[data-joint='pelvis']").click()
+    canvas = pg.locator("#omni-sketcher canvas.sk-top")
+    canvas.scroll_into_view_if_needed()
+    box = canvas.bounding_box()
+    x0, y0 = box["x"] + box["width"] * 0.5, box["y"] + box["height"] * 0.74
+    pg.mouse.move(x0, y0)
+    pg.mouse.down()
+    for i in range(3, 40, 3):
+        pg.mouse.move(x0 - 2.0 * i, y0 - 4.0 * i)
+    pg.mouse.up()
+    expect(pg.locator("#omni-control-status")).to_contain_text("8 keyframe(s)", timeout=15_000)
+    status = pg.locator("#omni-timeline-status")
+    status.scroll_into_view_if_needed()
+    total = float(re.search(r"segment\(s\), ([0-9.]+) s", status.inner_text()).group(1))
+    end = pg.locator("#omni-timeline-sketch-to input")
+    end.fill(f"{total - 0.5:g}")
+    end.press("Enter")
+    pg.locator("#omni-timeline-place-sketch").click()
+    expect(status).to_contain_text("8 keyframe(s)", timeout=10_000)
+    assert "pelvis" in pg.locator("#omni-timeline-controls").inner_text()
+    scene = pg.locator("#omni-timeline-scene input").first
+    scene.click()
+    scene.press("Control+A")          # replaces "none"
+    scene.press_sequentially("room")
+    scene.press("Enter")
+    expect(pg.locator("#omni-timeline-scene-info")).to_contain_text("triangles", timeout=20_000)
+    pg.locator("#omni-timeline-keep-out").click()
+    expect(status).to_contain_text("1 constraint(s)", timeout=10_000)
+    pg.locator("#omni-timeline-run").click()
+    # the progress may still say "done" from an earlier run: wait for this run's report
+    report = pg.locator("#omni-timeline-report")
+    expect(report).to_contain_text("constraint 0 (no_penetration)", timeout=180_000)
+    expect(report).to_contain_text("keyframes: 8")
+    expect(pg.locator("#omni-timeline-progress")).to_contain_text("done", timeout=10_000)
     assert not pg.errors, pg.errors

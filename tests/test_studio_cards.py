@@ -11,7 +11,8 @@ import pytest
 
 from test_app import client  # noqa: F401  (the module-scoped gradio_client fixture)
 from ui.scene_card import pixel_to_point, top_view
-from ui.timeline import place_editor_keyframes, segments_from_table, timeline_text
+from ui.timeline import (KEEP_OUT, add_keep_out, place_editor_keyframes, place_sketch, segments_from_table,
+                         timeline_scene, timeline_text)
 
 
 def test_segments_table_and_placing_editor_keyframes():
@@ -31,6 +32,35 @@ def test_segments_table_and_placing_editor_keyframes():
     assert tl["overlap_seconds"] == 1.5 and len(tl["segments"]) == 2 and len(tl["joints"]["pelvis"]) == 3
     with pytest.raises(ValueError, match="keyframes & constraints: unknown field"):
         timeline_text(table, '{"segments": []}')
+
+
+def test_sketch_in_global_time_and_a_timeline_scene():
+    from omni.long_motion import Timeline
+    from ui.control_model import SKETCH_VERSION
+
+    sketch = json.dumps({"version": SKETCH_VERSION, "active": "pelvis", "joints": {
+        "pelvis": [{"frame": 20, "x": 0.0, "y": None, "z": 0.0}, {"frame": 120, "x": 1.0, "z": 2.0},
+                   {"frame": 195, "x": 2.0, "z": 5.0}],
+        "right_wrist": [{"frame": 70, "y": 1.5}]}})
+    text, n = place_sketch('{"joints": {"head": [[3, null, 1.6, null]]}}', sketch, 5.0, 25.0, 600)
+    joints = json.loads(text)["joints"]
+    assert n == 4 and [k["frame"] for k in joints["pelvis"]] == [100, 329, 500]   # 20 -> 5 s, 195 -> 25 s
+    assert joints["right_wrist"] == [{"frame": 214, "y": 1.5}] and joints["head"] == [[3, None, 1.6, None]]
+    tl = Timeline.from_json({"segments": [{"prompt": "walk", "seconds": 30}], **json.loads(text)})
+    assert tl.joints["pelvis"][-1].z == 5.0
+    for t0, t1, match in [(20, 10, "start before end"), (0, 31, "within the timeline"), ("a", 3, "not two numbers")]:
+        with pytest.raises(ValueError, match=f"sketch time range: .*{match}"):
+            place_sketch("", sketch, t0, t1, 600)
+    with pytest.raises(ValueError, match="draw a path first"):
+        place_sketch("", json.dumps({"version": SKETCH_VERSION, "joints": {}}), 0, 3, 600)
+    # the scene and its keep-out constraint travel with the timeline
+    once = add_keep_out(text)
+    assert json.loads(add_keep_out(once))["constraints"] == [KEEP_OUT]
+    with pytest.raises(ValueError, match="malformed JSON"):
+        add_keep_out("{oops")
+    assert timeline_scene("none", None) is None and timeline_scene("room", None).name.startswith("room")
+    with pytest.raises(ValueError, match="must be one of"):
+        timeline_scene("none", "notes.txt")
 
 
 def test_top_view_maps_pixels_to_metres():

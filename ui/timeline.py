@@ -4,8 +4,12 @@ Segments are rows of a table (prompt, seconds): add one, remove / move the selec
 resize it by editing its seconds. Keyframes and constraints of the whole timeline are one JSON in
 *global* time; **Place the editor's keyframes at a segment** copies the controls cell's keyframes
 (what the sketcher and the table made, in that segment's own time) into it, shifted to the
-segment's start — that is how the sketcher and the keyframe table work in global time. The run
-streams its progress over every window and shows the motion, its seams and the segments' probes.
+segment's start; **Stretch the sketch over these seconds** maps the sketcher's path (its first to
+its last keyed frame) onto any stretch of global time, so one drawn path can guide a whole 60 s
+timeline. A **scene** (an example or an uploaded mesh) goes with the timeline: it shows in the
+result's GLB and ``no_penetration`` constraints in the JSON use it (**Keep the body out of the
+scene** adds one for every joint). The run streams its progress over every window and shows the
+motion, its seams, the segments' probes and the constraints' report.
 
 API (``gradio_client``): ``/generate_long(timeline JSON, seed, preset)`` streams status JSON, then
 (GLB, BVH, report JSON); ``/validate_timeline(timeline JSON)`` → ``{"ok", "errors", "seconds"}``.
@@ -15,14 +19,19 @@ from __future__ import annotations
 import html
 import json
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import gradio as gr
 
 from omni.long_motion import (MAX_TOTAL_FRAMES, MIN_SEGMENT_FRAMES, Timeline, generate_long, plan_windows,
                               validate_timeline)
+from omni.motion import skeleton as sk
 from omni.motion.skeleton import FPS
+from omni.scene import SCENE_SUFFIXES
 from ui.errors import note_user_error, user_error
+from ui.scene_card import EXAMPLES as SCENE_EXAMPLES
+from ui.scene_card import load_scene_file
 
 CONCURRENCY_ID = "omni-generate"          # the studio's one generation queue (ui.studio)
 SEGMENT_COLUMNS = ["prompt", "seconds"]
@@ -176,6 +185,60 @@ def place_editor_keyframes(controls: Any, editor_control: dict[str, Any], start_
     return json.dumps(data, indent=1)
 
 
+def place_sketch(controls: Any, sketch_value: Any, start_s: Any, end_s: Any, total_frames: int) -> tuple[str, int]:
+    """The global controls JSON with the sketcher's keyframes stretched over ``start_s``–``end_s``
+    seconds of the timeline (the sketch's first keyed frame → ``start_s``, its last → ``end_s``):
+    a path drawn once can span a whole 60 s timeline. Returns (JSON, keyframes placed);
+    ValueError naming the field."""
+    from ui.control_model import parse_sketch
+
+    try:
+        a, b = (int(round(float(v) * FPS)) for v in (start_s, end_s))
+    except (TypeError, ValueError):
+        raise ValueError(f"sketch time range: {start_s!r}–{end_s!r} s is not two numbers") from None
+    if not 0 <= a < b <= total_frames - 1:
+        raise ValueError(f"sketch time range: {start_s}–{end_s} s must lie within the timeline "
+                         f"(0–{(total_frames - 1) / FPS:g} s), start before end")
+    _, joints = parse_sketch(sketch_value, sk.MAX_FRAMES)
+    if not joints:
+        raise ValueError("the sketcher has no keyframes: draw a path first")
+    frames = [k["frame"] for kfs in joints.values() for k in kfs]
+    f0, f1 = min(frames), max(frames)
+    scale = (b - a) / (f1 - f0) if f1 > f0 else 0.0
+    placed: dict[str, list[dict[str, Any]]] = {}
+    for name, kfs in joints.items():
+        by_frame = {int(round(a + (k["frame"] - f0) * scale)): k for k in kfs}   # squeezed: the last wins
+        placed[name] = [{**k, "frame": f - a} for f, k in sorted(by_frame.items())]
+    n = sum(len(v) for v in placed.values())
+    return place_editor_keyframes(controls, {"joints": placed}, a), n
+
+
+KEEP_OUT = {"type": "no_penetration", "joints": "all", "radius": 0.03}
+
+
+def add_keep_out(controls: Any) -> str:
+    """The global controls JSON with :data:`KEEP_OUT` (every joint 3 cm clear of the scene) once."""
+    text = (controls or "").strip()
+    try:
+        data = json.loads(text) if text else {}
+    except json.JSONDecodeError as e:
+        raise ValueError(f"keyframes & constraints: malformed JSON at line {e.lineno}: {e.msg}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("constraints", []), list):
+        raise ValueError("keyframes & constraints: expected an object whose constraints are a list")
+    if KEEP_OUT not in data.setdefault("constraints", []):
+        data["constraints"].append(dict(KEEP_OUT))
+    return json.dumps(data, indent=1)
+
+
+def timeline_scene(example: Any, upload: Any) -> Any:
+    """The timeline's scene: an uploaded file, else the chosen example, else None."""
+    if upload:
+        return load_scene_file(upload, Path(str(upload)).name)
+    if example in (None, "", "none"):
+        return None
+    return load_scene_file(example)
+
+
 def timeline_figure(tl: Timeline | None) -> Any:
     """Segments as coloured bars over time, keyframes as ticks, constraint ranges as lines."""
     import plotly.graph_objects as go
@@ -280,6 +343,20 @@ class TimelineCard:
                     self.place = gr.Button("Place the editor's keyframes at the selected segment", size="sm",
                                            elem_id="omni-timeline-place")
                     self.overlap = gr.Slider(0.5, 3.0, value=2.0, step=0.1, label="Window overlap (s)", min_width=160)
+                with gr.Row(elem_classes="omni-wrap-row"):      # the sketcher in global time
+                    self.sketch_from = gr.Number(value=0.0, label="Sketch from (s)", min_width=100,
+                                                 elem_id="omni-timeline-sketch-from")
+                    self.sketch_to = gr.Number(value=10.0, label="to (s)", min_width=100, elem_id="omni-timeline-sketch-to")
+                    self.place_sketch = gr.Button("Stretch the sketch over these seconds", size="sm",
+                                                  elem_id="omni-timeline-place-sketch")
+                with gr.Row(elem_classes="omni-wrap-row"):      # a scene for the whole timeline
+                    self.scene = gr.Dropdown(["none", *SCENE_EXAMPLES], value="none", label="Scene",
+                                             elem_id="omni-timeline-scene", min_width=140)
+                    self.scene_file = gr.File(label="…or a scene mesh (.glb .gltf .obj .ply)", file_types=list(SCENE_SUFFIXES),
+                                              type="filepath", height=100, elem_id="omni-timeline-scene-upload")
+                    self.keep_out = gr.Button("Keep the body out of the scene", size="sm", elem_id="omni-timeline-keep-out")
+                self.scene_info = gr.Markdown("No scene: the timeline runs on an empty floor.",
+                                              elem_id="omni-timeline-scene-info")
         with gr.Row(elem_classes="omni-run-row"):
             self.run = gr.Button("Generate the timeline", variant="primary", elem_id="omni-timeline-run")
             self.cancel = gr.Button("Cancel", elem_id="omni-timeline-cancel")
@@ -364,11 +441,44 @@ class TimelineCard:
         self.place.click(on_place, [self.table, self.selected, self.controls, editor.table, editor.time_unit,
                                     pc.length], [self.controls, self.status], **quick)
 
-        async def on_run(table, controls, overlap, seed, preset, request: gr.Request):
+        def on_place_sketch(table: Any, controls: str, sketch: Any, t0: Any, t1: Any) -> list[Any]:
+            try:
+                total = parse_timeline_text(timeline_text(table, "")).total_frames
+                text, n = place_sketch(controls, sketch, t0, t1, total)
+            except (ValueError, TypeError) as e:
+                return [gr.skip(), bad(str(e))]
+            return [text, ok(f"stretched the sketch's {n} keyframe(s) over {float(t0):g}–{float(t1):g} s")]
+
+        self.place_sketch.click(on_place_sketch, [self.table, self.controls, editor.sketcher, self.sketch_from,
+                                                  self.sketch_to], [self.controls, self.status], **quick)
+
+        def on_keep_out(controls: str) -> list[Any]:
+            try:
+                return [add_keep_out(controls), ok("every joint keeps 3 cm clear of the scene")]
+            except ValueError as e:
+                return [gr.skip(), bad(str(e))]
+
+        self.keep_out.click(on_keep_out, self.controls, [self.controls, self.status], **quick)
+
+        def on_scene(example: Any, upload: Any, request: gr.Request) -> str:
+            try:
+                scene = timeline_scene(example, upload)
+            except (ValueError, OSError) as e:
+                msg = note_user_error("timeline scene", session_of(request), str(e).replace(str(upload), Path(str(upload)).name))
+                return bad(msg)
+            if scene is None:
+                return "No scene: the timeline runs on an empty floor."
+            return ok(f"scene {scene.name}: {len(scene.parts)} part(s), {len(scene.faces)} triangles — in the result's "
+                      f"GLB; no_penetration constraints use it")
+
+        for ev in (self.scene.change, self.scene_file.change):
+            ev(on_scene, [self.scene, self.scene_file], self.scene_info, **quick)
+
+        async def on_run(table, controls, overlap, scene, scene_file, seed, preset, request: gr.Request):
             session = session_of(request)
             try:
                 tl = parse_timeline_text(timeline_text(table, controls, overlap))
-                run = start_timeline_run(engine, session, tl, seed, preset)
+                run = start_timeline_run(engine, session, tl, seed, preset, timeline_scene(scene, scene_file))
             except ValueError as e:
                 msg = note_user_error("timeline", session, e)
                 yield {self.progress: bad(f"Cannot generate: {msg}")}
@@ -382,7 +492,7 @@ class TimelineCard:
                                 self.report: report_markdown(rec.summary())})
                 yield upd
 
-        ev = self.run.click(on_run, [self.table, self.controls, self.overlap, pc.seed, pc.preset],
+        ev = self.run.click(on_run, [self.table, self.controls, self.overlap, self.scene, self.scene_file, pc.seed, pc.preset],
                             [self.progress, self.fresh, self.files, self.report],
                             concurrency_limit=engine.slots.size, concurrency_id=CONCURRENCY_ID, trigger_mode="once",
                             api_visibility="private", show_progress="hidden")
@@ -447,4 +557,4 @@ def _wire_api(engine: Any) -> None:
 
 
 __all__ = ["TimelineCard", "TimelinePipeline", "TimelineRequest", "timeline_text", "segments_from_table",
-           "place_editor_keyframes", "timeline_figure"]
+           "place_editor_keyframes", "place_sketch", "add_keep_out", "timeline_scene", "timeline_figure"]
