@@ -52,6 +52,7 @@ SETTINGS: dict[str, dict] = {
     "fast": {"preset": "fast"},
     "polish_acc0.1_it60": {"preset": "default", "guidance_polish_accel": 0.1, "guidance_polish_iters": 60},
     "polish_acc0.3_it60": {"preset": "default", "guidance_polish_accel": 0.3, "guidance_polish_iters": 60},
+    "polish_acc1_it60": {"preset": "default", "guidance_polish_accel": 1.0, "guidance_polish_iters": 60},
     # Retrieval-start strength (default 0.5) and the pure-noise start with today's guidance.
     "default_strength0.3": {"preset": "default", "init_strength": 0.3},
     "default_noise": {"preset": "default", "init": "noise"},

@@ -54,6 +54,7 @@ from omni.constraints import (Constraint, ConstraintSet, WorldTransform, coerce_
                               parse_constraints)
 from omni.control import ControlSpec, Keyframe, parse_joints
 from omni.motion import skeleton as sk
+from omni.motion.representation import facing_yaw
 
 __all__ = ["Segment", "Timeline", "Window", "LongMotionResult", "generate_long", "plan_windows", "seam_report",
            "validate_timeline", "MAX_TOTAL_FRAMES", "MIN_SEGMENT_FRAMES", "DEFAULT_OVERLAP_FRAMES",
@@ -360,11 +361,8 @@ def plan_windows(timeline: Timeline, overlap: int | None = None, window: int = s
 
 
 def heading_of(pose: np.ndarray) -> float:
-    """Facing yaw (radians from +z towards +x) of one pose ``(22, 3)``: the HumanML3D rule,
-    forward = up × (hips + shoulders across), as the data were canonicalised."""
-    r_hip, l_hip, r_sh, l_sh = sk.FACE_JOINTS
-    across = (pose[r_hip] - pose[l_hip]) + (pose[r_sh] - pose[l_sh])
-    return float(math.atan2(across[2], -across[0]))
+    """Facing yaw (radians from +z towards +x) of one pose ``(22, 3)``."""
+    return float(facing_yaw(pose))
 
 
 def _smoothstep(n: int) -> np.ndarray:
@@ -465,6 +463,7 @@ def generate_long(pipe: Any, timeline: Any, *, seed: int = 0, preset: str = "fas
     ``overrides`` go to every window's ``generate`` (``cfg_scale``, ``guidance_*``, ...).
     """
     from omni.pipeline import OmniControlPipeline
+    from omni.sampling import SAMPLING_PRESETS
 
     tl = Timeline.from_json(timeline)
     if overlap is not None:
@@ -522,9 +521,16 @@ def generate_long(pipe: Any, timeline: Any, *, seed: int = 0, preset: str = "fas
             so_far = np.concatenate([motion[:_w.start], _tf.apply(preview[0][:_w.length])], 0)[None].astype(np.float32)
             return progress(state["done"] + step, state["total"], so_far)
 
+        options = dict(overrides)
+        preset_init = SAMPLING_PRESETS[preset].init if preset in SAMPLING_PRESETS else None  # generate() names a bad preset
+        if w.overlap and options.get("init", preset_init) != "noise":
+            # a continuation's overlap keys say where the motion has been, not what to do next:
+            # the prompt alone picks its retrieval start (measured: the control's fit picked a
+            # dance for "walking" and lost the segment probes, benchmarks/long_motion.py)
+            options.setdefault("init_fit", False)
         res = pipe.generate(w.prompt, control=spec if spec.joints else None, length=w.length + lookahead,
                             seed=int(seed) + wi, num_samples=1, preset=preset, steps=steps,
-                            progress=on_step, should_stop=should_stop, constraints=window_set, **overrides)
+                            progress=on_step, should_stop=should_stop, constraints=window_set, **options)
         state["done"] += state["window_total"]
         world = tf.apply(res.joints[0, :w.length].astype(np.float64))   # the lookahead is dropped
         overlap_error = None

@@ -294,7 +294,7 @@ class OmniControlPipeline:
                              "(python -m omni build-bank --checkpoint DIR --data DIR)")
         settings = {"sampler": config.sampler, "steps": config.steps, "cfg_scale": config.cfg_scale,
                     "eta": config.eta, "realism": config.realism, "foot_cleanup": bool(cleanup),
-                    "init": init, "init_strength": float(config.init_strength)}
+                    "init": init, "init_strength": float(config.init_strength), "init_fit": config.init_fit}
         return spec, n, settings, config.guidance_config()
 
     # ------------------------------------------------------------------ generate
@@ -368,7 +368,8 @@ class OmniControlPipeline:
         generator = torch.Generator(device="cpu").manual_seed(int(seed))  # CPU noise: same on any device
         init_x0, start, init_report = None, None, None
         if settings["init"] == "retrieval":
-            init_x0, init_report = self.retrieval_init(text, n, nb, int(seed), frames)
+            fit = (target_np, mask_np) if settings["init_fit"] else (None, None)
+            init_x0, init_report = self.retrieval_init(text, n, nb, int(seed), frames, *fit)
             start = max(0, min(diffusion.num_timesteps - 1,
                                int(round(settings["init_strength"] * diffusion.num_timesteps)) - 1))
         try:
@@ -480,8 +481,12 @@ class OmniControlPipeline:
         generator = torch.Generator(device="cpu").manual_seed(int(seed))
         diffusion = self.diffusion(settings["steps"])
         init_x0, start = None, None
-        if settings["init"] == "retrieval":  # each sample from the clip that best matches its text
-            init_x0 = torch.cat([self.retrieval_init(text, int(n), 1, int(seed) + i, frames)[0]
+        if settings["init"] == "retrieval":  # each sample from the clip that best matches its text and control
+            goals = self.hint_norm.denormalize(hint.cpu()).numpy()   # metres, for the clips' control fit
+            fit = settings["init_fit"]
+            init_x0 = torch.cat([self.retrieval_init(text, int(n), 1, int(seed) + i, frames,
+                                                     goals[i, :n] if fit else None,
+                                                     mask[i, :n].cpu().numpy() if fit else None)[0]
                                  for i, (text, n) in enumerate(zip(texts, lens.tolist()))])
             start = max(0, min(diffusion.num_timesteps - 1,
                                int(round(settings["init_strength"] * diffusion.num_timesteps)) - 1))
@@ -495,37 +500,29 @@ class OmniControlPipeline:
             x0 = x0 * frame_mask[..., None]  # frames past a length were never seen: report zeros
         return x0
 
-    def retrieval_init(self, text: str, length: int, num_samples: int, seed: int, frames: int
+    def retrieval_init(self, text: str, length: int, num_samples: int, seed: int, frames: int,
+                       target: np.ndarray | None = None, mask: np.ndarray | None = None
                        ) -> tuple[torch.Tensor, list[dict[str, Any]]]:
         """Clean starting motions for ``init="retrieval"``: normalised ``[N, frames, 263]`` (zero
-        past ``length``) from the bank clips that best match ``text``, one per sample (a seeded
-        pick among the best 8 that score within ``RETRIEVAL_MARGIN`` of the best; a random
-        ``length``-frame window, or the clip time-stretched when it is shorter), and what was used
-        (clip id, mirrored, caption, score, window)."""
+        past ``length``), one bank clip per sample — a seeded pick among
+        :meth:`RetrievalBank.starts` for the prompt and the control (``target`` / ``mask``
+        ``(length, 22, 3)``; a pelvis route starts from a real walk laid onto it) — and what
+        was used (clip id, mirrored, caption, score, fit, window)."""
         from omni.motion.representation import joints_to_features
 
         bank = self.retrieval_bank
         pooled = self.text_encoder.encode([text])[0] if text.strip() else torch.zeros(self.config.text_dim)
-        matches = bank.query(pooled, k=8, min_length=length + 1, margin=RETRIEVAL_MARGIN)
-        matches = [m for m in matches if m.score >= matches[0].score - RETRIEVAL_MARGIN]
+        starts = bank.starts(pooled, length, target, mask, k=8, margin=RETRIEVAL_MARGIN)
         rng = np.random.default_rng([seed, 7])
         out = torch.zeros(num_samples, frames, self.config.num_features)
         report = []
         for i in range(num_samples):
-            m = matches[int(rng.integers(len(matches)))]
-            joints = bank.joints(m.clip, m.mirror)
-            if len(joints) >= length + 1:
-                a = int(rng.integers(0, len(joints) - length))
-                window, how = joints[a:a + length + 1], f"frames {a}..{a + length}"
-            else:  # stretch in time to length + 1 frames (linear interpolation)
-                src = np.linspace(0, len(joints) - 1, length + 1)
-                lo = np.floor(src).astype(int)
-                hi, w = np.minimum(lo + 1, len(joints) - 1), (src - lo)[:, None, None]
-                window, how = (1 - w) * joints[lo] + w * joints[hi], f"stretched {len(joints)} -> {length + 1} frames"
+            pick = starts[int(rng.integers(len(starts)))]
+            window, how = bank.window(pick, length, rng)
             feats = joints_to_features(window)  # (length, 263), re-origined and facing +z
             out[i, :length] = torch.as_tensor(self.feature_norm.normalize(feats), dtype=torch.float32)
-            report.append({"clip": m.clip_id, "mirrored": m.mirror, "caption": m.caption,
-                           "score": round(m.score, 4), "window": how})
+            report.append({"clip": bank.clip_ids[pick.clip], "mirrored": pick.mirror, "caption": pick.caption,
+                           "score": round(pick.score, 4), **pick.fit, "window": how})
         return out.to(self.device), report
 
     @property

@@ -25,10 +25,14 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from omni.motion import skeleton as sk
-from omni.motion.representation import mirror_joints
+from omni.motion.representation import facing_yaw, mirror_joints, rotate_yaw
 
 BANK_WEIGHTS, BANK_META = "retrieval_bank.safetensors", "retrieval_bank.json"
 BANK_FORMAT = "omnicontrol-studio/retrieval-bank/1"
+CONTROL_FIT_SCALE = 0.5   # with a control, this RMS keyframe fit (m) of a clip costs 1.0 of caption similarity
+PATH_PACE_SCALE = 0.25    # with a pelvis route, this pace mismatch costs 1.0 of caption similarity
+TEXT_SHORTLIST_MARGIN = 0.15  # with a control, clips within this caption similarity of the best compete on fit
+MAX_PACE_COST = 0.5       # a clip that walks a route worse than this cannot walk it
 
 
 def stats_fingerprint(feature_norm: Any) -> str:
@@ -48,6 +52,21 @@ class Match:
     caption: str
     length: int
     clip_id: str
+
+
+@dataclass
+class Start:
+    """A clip to start sampling from (:meth:`RetrievalBank.starts`): bank clip, mirrored, first
+    frame (None: any; -1: time-stretched), the pelvis route to lay it onto (or None), caption
+    similarity, best caption, and how well it fits the control."""
+
+    clip: int
+    mirror: bool
+    frame: int | None
+    path: np.ndarray | None
+    score: float
+    caption: str
+    fit: dict[str, float]
 
 
 class RetrievalBank:
@@ -179,6 +198,134 @@ class RetrievalBank:
         pelvis = self.pelvis[a:b].astype(np.float64)
         out = np.concatenate([pelvis[:, None], self.local[a:b].astype(np.float64) + pelvis[:, None]], 1)
         return (mirror_joints(out) if mirror else out).astype(np.float32)
+
+    def text_scores(self, text_emb: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+        """Each (clip, mirrored) pair's best caption similarity to a pooled text embedding
+        ``[D]`` ``(clips, 2)`` (``-inf`` for a pair without captions) and that caption's index
+        ``(clips, 2)`` (-1)."""
+        q = torch.nn.functional.normalize(text_emb.detach().float().reshape(1, -1).cpu(), dim=-1)
+        if q.shape[1] != self.caption_emb.shape[1]:
+            raise ValueError(f"retrieval bank: query has {q.shape[1]} dims, the bank {self.caption_emb.shape[1]}")
+        scores = (self.caption_emb @ q[0]).numpy().astype(np.float64)
+        pair = self.caption_clip * 2 + self.caption_mirror.astype(np.int64)
+        order = np.lexsort((scores, pair))                   # by pair, best caption last
+        last = np.r_[pair[order][1:] != pair[order][:-1], True]
+        best, idx = np.full(2 * len(self), -np.inf), np.full(2 * len(self), -1, dtype=np.int64)
+        best[pair[order][last]], idx[pair[order][last]] = scores[order][last], order[last]
+        return best.reshape(-1, 2), idx.reshape(-1, 2)
+
+    def control_fit(self, target: np.ndarray, mask: np.ndarray, length: int, stride: int = 4
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """How well each clip already meets a control, as the sampler would start from it.
+
+        For every (clip, mirrored) pair and every ``length + 1``-frame window (start every
+        ``stride`` frames; a shorter clip is time-stretched to the window), the window is put
+        where :func:`joints_to_features` puts a motion (floor at its lowest point, pelvis xz at
+        the origin, facing +z at its first frame) and compared with ``target`` ``(T, 22, 3)``
+        on the axes of ``mask`` ``(T, 22, 3)`` bool. Returns the RMS keyframe error in metres
+        ``(clips, 2)`` of each pair's best window, and that window's start ``(clips, 2)``
+        (-1: stretched)."""
+        keyed = np.argwhere(mask[:length].any(-1))                 # (K, 2): frame, joint
+        if len(keyed) == 0:
+            raise ValueError("control_fit: the mask has no keyframe within the length")
+        f, j = keyed[:, 0], keyed[:, 1]
+        tgt, axes = target[f, j].astype(np.float64), mask[f, j].astype(np.float64)   # (K, 3)
+        err = np.full((len(self), 2), np.inf)
+        start = np.full((len(self), 2), -1, dtype=np.int64)
+        for c in range(len(self)):
+            base = self.joints(c).astype(np.float64)
+            for m, joints in enumerate((base, mirror_joints(base))):
+                if len(joints) >= length + 1:
+                    starts = np.arange(0, len(joints) - length, stride)
+                    floor = np.lib.stride_tricks.sliding_window_view(joints[:, :, 1].min(1), length + 1)[starts].min(1)
+                    keys = joints[starts[:, None] + f[None], j[None]]           # (W, K, 3)
+                    first = joints[starts]                                       # (W, 22, 3)
+                else:
+                    src = np.linspace(0, len(joints) - 1, length + 1)
+                    lo = np.floor(src).astype(int)
+                    hi, w = np.minimum(lo + 1, len(joints) - 1), (src - lo)[:, None, None]
+                    window = (1 - w) * joints[lo] + w * joints[hi]
+                    starts, floor = np.array([-1]), window[:, :, 1].min(keepdims=True).reshape(1)
+                    keys, first = window[f, j][None], window[:1]
+                keys = keys.copy()
+                keys[..., [0, 2]] -= first[:, None, 0, [0, 2]]        # pelvis of frame 0 at the origin
+                keys[..., 1] -= floor[:, None]                        # floor at the window's lowest point
+                placed = rotate_yaw(keys, -facing_yaw(first))         # frame 0 facing +z
+                rms = np.sqrt((((placed - tgt) * axes) ** 2).sum(-1).mean(-1))  # (W,)
+                best = int(np.argmin(rms))
+                err[c, m], start[c, m] = rms[best], starts[best]
+        return err, start
+
+    def pace_fit(self, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """How well each clip can walk a pelvis route ``path`` ``(P, 2)``
+        (:func:`omni.path_warp.speed_mismatch`): cost ``(clips, 2)`` and best start ``(clips, 2)``
+        (a mirrored clip walks at the same pace)."""
+        from omni.path_warp import speed_mismatch
+
+        fits = [speed_mismatch(self.pelvis[self.offsets[c]:self.offsets[c + 1]][:, [0, 2]], path)
+                for c in range(len(self))]
+        cost = np.repeat(np.array([f[0] for f in fits])[:, None], 2, 1)
+        return cost, np.repeat(np.array([f[1] for f in fits], dtype=np.int64)[:, None], 2, 1)
+
+    def starts(self, text_emb: torch.Tensor, length: int, target: np.ndarray | None = None,
+               mask: np.ndarray | None = None, k: int = 8, margin: float = 0.05) -> list[Start]:
+        """The best starting clips for a ``length``-frame motion of a prompt (pooled embedding
+        ``[D]``) and its control (``target`` / ``mask`` ``(length, 22, 3)``), best first, those
+        within ``margin`` of the best (at most ``k``):
+
+        - a pelvis route (:func:`omni.path_warp.pelvis_path`): caption similarity minus the
+          pace mismatch over ``PATH_PACE_SCALE`` — a walk to lay onto the route;
+        - any other control: caption similarity minus the RMS keyframe fit over
+          ``CONTROL_FIT_SCALE`` (:meth:`control_fit`), each with its best window;
+        - with a control, only clips within ``TEXT_SHORTLIST_MARGIN`` of the best caption compete
+          (for a route, unless none of them walks it within ``MAX_PACE_COST``);
+        - no control: caption similarity, clips long enough first, a random window.
+        """
+        from omni.path_warp import pelvis_path
+
+        controlled = mask is not None and bool(np.asarray(mask)[:length].any())
+        path = pelvis_path(np.asarray(target), np.asarray(mask), length) if controlled else None
+        if not controlled:
+            found = self.query(text_emb, k=k, min_length=length + 1, margin=margin)
+            return [Start(m.clip, m.mirror, None, None, m.score, m.caption, {})
+                    for m in found if m.score >= found[0].score - margin]
+        text, caption = self.text_scores(text_emb)
+        if path is not None:
+            fit, begin = self.pace_fit(path)
+            score, name = text - fit / PATH_PACE_SCALE, "pace_cost"
+        else:
+            fit, begin = self.control_fit(np.asarray(target), np.asarray(mask), length)
+            score, name = text - fit / CONTROL_FIT_SCALE, "fit_m"
+        # The prompt chooses what kind of motion; the control, which of those: only clips close
+        # to the best caption compete on fit (measured: a free-for-all put a dance under
+        # "walking" and a walk under "waving" when the control's fit outweighed the words).
+        # A route none of the prompt's clips can walk (a violinist on a circle) is walked by the
+        # best walker of any caption: a glide is no way to follow a path.
+        shortlist = text >= text.max() - TEXT_SHORTLIST_MARGIN
+        walkable = path is None or fit[shortlist].min() <= MAX_PACE_COST
+        if walkable and np.isfinite(fit[shortlist]).any():
+            score = np.where(shortlist, score, -np.inf)
+        order = np.argsort(-score, axis=None)[:k]
+        order = order[score.flat[order] >= score.flat[order[0]] - margin]
+        return [Start(int(o) // 2, bool(o % 2), int(begin.flat[o]), path, float(text.flat[o]),
+                      self.captions[int(caption.flat[o])] if caption.flat[o] >= 0 else "",
+                      {name: round(float(fit.flat[o]), 4)}) for o in order]
+
+    def window(self, start: Start, length: int, rng: np.random.Generator) -> tuple[np.ndarray, str]:
+        """``(length + 1, 22, 3)`` joints of a :class:`Start` and how they were cut: laid onto its
+        route, its own window, a random window, or (a short clip) time-stretched."""
+        from omni.path_warp import warp_onto_path
+
+        joints = self.joints(start.clip, start.mirror)
+        if start.path is not None:
+            return warp_onto_path(joints, start.frame, start.path, length + 1), f"walked from frame {start.frame}"
+        if len(joints) >= length + 1:
+            a = int(rng.integers(0, len(joints) - length)) if start.frame is None else start.frame
+            return joints[a:a + length + 1], f"frames {a}..{a + length}"
+        src = np.linspace(0, len(joints) - 1, length + 1)   # stretch in time (linear interpolation)
+        lo = np.floor(src).astype(int)
+        hi, w = np.minimum(lo + 1, len(joints) - 1), (src - lo)[:, None, None]
+        return (1 - w) * joints[lo] + w * joints[hi], f"stretched {len(joints)} -> {length + 1} frames"
 
     def query(self, text_emb: torch.Tensor, k: int = 8, min_length: int = 0, margin: float = 0.05) -> list[Match]:
         """The ``k`` best (clip, mirror) pairs for a pooled text embedding ``[D]``, best first.

@@ -38,9 +38,9 @@ OVERRIDES: dict[str, str | None] = {
     "guidance_smooth_frames": "smooth_frames", "guidance_bone_weight": "bone_weight",
     "guidance_despike_frames": "despike_frames", "guidance_polish_iters": "polish_iters",
     "guidance_polish_accel": "polish_accel",
-    "realism": None, "foot_cleanup": None, "init": None, "init_strength": None,
+    "realism": None, "foot_cleanup": None, "init": None, "init_strength": None, "init_fit": None,
 }
-_OWN = ("cfg_scale", "sampler", "eta", "realism", "init", "init_strength")   # SamplingConfig fields
+_OWN = ("cfg_scale", "sampler", "eta", "realism", "init", "init_strength", "init_fit")   # SamplingConfig fields
 
 
 def _number(value: Any, name: str) -> float:
@@ -59,6 +59,7 @@ class SamplingConfig:
     eta: float = 0.0                    # DDIM only: 0 deterministic, 1 DDPM's variance
     init: Literal["noise", "retrieval", "auto"] = "auto"
     init_strength: float = DEFAULT_INIT_STRENGTH   # retrieval / auto only
+    init_fit: bool = True               # retrieval / auto: the control, not only the prompt, picks the clip
     realism: bool = True                # False: the network sees no hint (spatial guidance still acts)
 
     def __post_init__(self) -> None:
@@ -79,6 +80,10 @@ class SamplingConfig:
             raise ValueError(f"init_strength: must be a number in (0, 1], got {st!r}")
         if self.init == "noise" and st != DEFAULT_INIT_STRENGTH:
             raise ValueError("init_strength: only a retrieval start reads it (init is 'noise')")
+        if not isinstance(self.init_fit, bool):
+            raise ValueError(f"init_fit: must be True or False, got {self.init_fit!r}")
+        if self.init == "noise" and not self.init_fit:
+            raise ValueError("init_fit: only a retrieval start reads it (init is 'noise')")
         if not isinstance(self.realism, bool):
             raise ValueError(f"realism: must be True or False, got {self.realism!r}")
         if self.guidance is not None and not isinstance(self.guidance, RuleGuidance):
@@ -102,6 +107,8 @@ class SamplingConfig:
             own["steps"] = steps
         if own.get("init") == "noise" and "init_strength" not in own:
             own["init_strength"] = DEFAULT_INIT_STRENGTH
+        if own.get("init") == "noise" and "init_fit" not in own:
+            own["init_fit"] = True
         guidance = self.guidance
         if "guidance" in overrides:
             guidance = _guidance(overrides["guidance"])
@@ -119,7 +126,8 @@ class SamplingConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return {"steps": self.steps, "sampler": self.sampler, "cfg_scale": self.cfg_scale, "eta": self.eta,
-                "init": self.init, "init_strength": self.init_strength, "realism": self.realism,
+                "init": self.init, "init_strength": self.init_strength, "init_fit": self.init_fit,
+                "realism": self.realism,
                 "guidance": None if self.guidance is None else self.guidance.to_dict()}
 
 

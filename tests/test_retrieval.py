@@ -71,7 +71,49 @@ def test_retrieval_init_starts_from_a_noised_real_clip(pipe_and_bank):
             pipe.generate("x", preset="fast", init="retrieval", init_strength=0.0)
         with pytest.raises(ValueError, match="init"):
             pipe.generate("x", preset="fast", init="bank")
+        with pytest.raises(ValueError, match="init_fit"):   # a noise start picks no clip
+            pipe.generate("x", preset="fast", init="noise", init_fit=False)
+        # a control picks the start by its fit; init_fit=False by the prompt alone (as without one)
+        control = {"joints": {"pelvis": [[39, 0.0, 0.9, 1.5]]}}
+        fitted = pipe.generate(bank.captions[0], control=control, preset="fast", length=40, seed=1)
+        worded = pipe.generate(bank.captions[0], control=control, preset="fast", length=40, seed=1, init_fit=False)
+        assert "pace_cost" in fitted.settings["retrieved"][0] and fitted.settings["init_fit"]
+        assert worded.settings["retrieved"][0]["score"] == pytest.approx(1.0, abs=1e-3)
+        assert "pace_cost" not in worded.settings["retrieved"][0]
         # the paper preset never retrieves
         assert pipe.check_inputs("x", None, 40, 0, 1, "paper", 2, None, {})[2]["init"] == "noise"
     finally:
         pipe.retrieval_bank = None
+
+
+def test_a_control_picks_the_clip_that_already_meets_it(pipe_and_bank):
+    """Control-aware retrieval: keyframes cut from one bank clip (placed as the sampler places a
+    start) are met best by that clip, at that window; a pelvis route picks a clip that walks."""
+    from omni.motion.representation import features_to_joints, joints_to_features
+
+    pipe, bank, _, _ = pipe_and_bank
+    clip = int(np.argmax([bank.clip_length(c) for c in range(len(bank))]))
+    n = min(bank.clip_length(clip) - 9, 60)
+    captions = [c for c, k, m in zip(bank.captions, bank.caption_clip, bank.caption_mirror) if k == clip and m]
+    placed = features_to_joints(torch.as_tensor(joints_to_features(bank.joints(clip, True)[8:8 + n + 1]))).numpy()
+    mask = np.zeros((n, 22, 3), bool)
+    mask[::7, [20, 21, 10]] = True                     # wrists and a foot, no pelvis route
+    target = np.where(mask, placed, 0.0)
+    fit, start = bank.control_fit(target, mask, n, stride=4)
+    assert fit[clip, 1] < 0.02 and start[clip, 1] == 8
+    assert np.unravel_index(np.argmin(fit), fit.shape) == (clip, 1)
+    pooled = pipe.text_encoder.encode([captions[0]])[0]      # the prompt shortlists; the fit picks
+    best = bank.starts(pooled, n, target, mask)[0]
+    assert (best.clip, best.mirror, best.frame) == (clip, True, 8) and best.fit["fit_m"] < 0.02
+    with pytest.raises(ValueError, match="no keyframe"):
+        bank.control_fit(target, np.zeros_like(mask), n)
+    # a pelvis route: the start is laid onto it (walked), ranked by pace
+    route = np.zeros((n, 22, 3), bool)
+    route[n - 1, 0, [0, 2]] = True
+    goal = np.zeros((n, 22, 3))
+    goal[n - 1, 0] = [0.0, 0.9, 1.5]
+    walk = bank.starts(pooled, n, goal, route)[0]
+    assert walk.path is not None and "pace_cost" in walk.fit
+    joints, how = bank.window(walk, n, np.random.default_rng(0))
+    assert how.startswith("walked") and joints.shape == (n + 1, 22, 3)
+    assert np.allclose(joints[n - 1, 0, [0, 2]], [0.0, 1.5])

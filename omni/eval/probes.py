@@ -28,6 +28,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from omni.motion import skeleton as sk
+from omni.motion.representation import facing_yaw
 
 __all__ = ["ACTION_LABELS", "PROBES", "Criterion", "Probe", "ProbeResult", "action_label", "motion_features",
            "run_probe", "adversarial_motions", "LOCOMOTION_LABELS"]
@@ -99,14 +100,9 @@ def _smooth(x: np.ndarray, sigma: float) -> np.ndarray:
 
 
 def _heading(j: np.ndarray) -> np.ndarray:
-    """Unwrapped facing angle per frame, radians, 0 = +z, positive = turned to the left (+x).
-
-    j: (T, 22, 3). Facing = up × across, across = (right − left) of the hips plus the shoulders,
-    so facing = (across_z, 0, −across_x) and its angle from +z is atan2(across_z, −across_x).
-    """
-    left_hip, right_hip, left_sh, right_sh = J["left_hip"], J["right_hip"], _SHOULDERS["left"], _SHOULDERS["right"]
-    across = (j[:, right_hip] - j[:, left_hip]) + (j[:, right_sh] - j[:, left_sh])
-    return np.unwrap(np.arctan2(across[:, 2], -across[:, 0]))
+    """Unwrapped facing angle per frame ``(T,)``, radians, 0 = +z, positive = turned to the left
+    (+x); ``j`` ``(T, 22, 3)``."""
+    return np.unwrap(facing_yaw(j))
 
 
 def _reversals(x: np.ndarray, band: float) -> int:

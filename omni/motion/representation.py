@@ -180,6 +180,26 @@ def _forward_direction(
     return np.cross(np.array([[0.0, 1.0, 0.0]]), across, axis=-1)
 
 
+def facing_yaw(joints: np.ndarray) -> np.ndarray:
+    """Facing yaw, radians from +z towards +x, of poses ``(..., 22, 3)`` → ``(...)``: the
+    HumanML3D rule (forward = up × (hips + shoulders across)), as the data were canonicalised."""
+    r_hip, l_hip, r_sh, l_sh = sk.FACE_JOINTS
+    across = (joints[..., r_hip, :] - joints[..., l_hip, :]) + (joints[..., r_sh, :] - joints[..., l_sh, :])
+    return np.arctan2(across[..., 2], -across[..., 0])
+
+
+def rotate_yaw(points: np.ndarray, angle: np.ndarray | float) -> np.ndarray:
+    """Rotate ``points`` ``(T, ..., 3)`` about +y by ``angle`` radians (a scalar or ``(T,)``;
+    positive turns +z towards +x)."""
+    angle = np.broadcast_to(np.asarray(angle, dtype=np.float64), points.shape[:1])
+    c = np.cos(angle).reshape((-1,) + (1,) * (points.ndim - 2))
+    s = np.sin(angle).reshape(c.shape)
+    out = np.array(points, dtype=np.float64, copy=True)
+    x, z = points[..., 0], points[..., 2]
+    out[..., 0], out[..., 2] = x * c + z * s, -x * s + z * c
+    return out
+
+
 def inverse_kinematics_np(
     joints: np.ndarray,
     face_joint_idx: Sequence[int] = sk.FACE_JOINTS,

@@ -1,0 +1,107 @@
+"""A real clip's gait laid onto a sketched pelvis route (omni/path_warp.py): the route is met,
+the pace follows the route, the body turns with it, and frame 0 stays where the model starts."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from omni.motion import skeleton as sk
+from omni.motion.representation import facing_yaw
+from omni.path_warp import (MIN_PATH_M, RATE_LIMITS, TURN_IN_FRAMES, _sample, pelvis_path, speed_mismatch,
+                            warp_onto_path)
+
+
+def walking_clip(frames: int = 120, speed: float = 1.0, period: int = 20) -> np.ndarray:
+    """A stiff figure facing +z that travels +z at ``speed`` m/s on alternating feet: each foot
+    stands still for ``period`` frames, then swings to its next landing over ``period`` frames
+    while the other stands: ``(frames, 22, 3)``."""
+    from omni.motion.representation import TARGET_OFFSETS, forward_kinematics_np
+
+    rest = forward_kinematics_np(np.tile([1.0, 0.0, 0.0, 0.0], (1, sk.NUM_JOINTS, 1)),
+                                 np.array([[0.0, 0.93, 0.0]]), TARGET_OFFSETS)[0]
+    t = np.arange(frames, dtype=np.float64)
+    clip = np.repeat(rest[None], frames, 0)
+    clip[:, :, 2] += (speed / sk.FPS * t)[:, None]
+    for foot, phase in ((sk.JOINT_INDEX["left_foot"], 0), (sk.JOINT_INDEX["right_foot"], period)):
+        tau = t + phase
+        cycle, within = np.floor(tau / (2 * period)) * 2 * period, np.mod(tau, 2 * period)
+        travelled = cycle + 2 * np.clip(within - period, 0, period) - phase     # stance, then a swing
+        clip[:, foot, 2] = rest[foot, 2] + speed / sk.FPS * travelled
+    return clip
+
+
+def planted_share(joints: np.ndarray, below: float = 0.02) -> float:
+    """Share of frames where some foot moves slower than ``below`` m/s horizontally."""
+    feet = joints[:, [sk.JOINT_INDEX["left_foot"], sk.JOINT_INDEX["right_foot"]]][..., [0, 2]]
+    speed = np.linalg.norm(np.diff(feet, axis=0), axis=-1) * sk.FPS
+    return float((speed.min(-1) < below).mean())
+
+
+def straight(frames: int, speed: float, direction=(0.0, 1.0)) -> np.ndarray:
+    d = np.asarray(direction, dtype=np.float64)
+    return (speed / sk.FPS * np.arange(frames))[:, None] * d / np.linalg.norm(d)
+
+
+def test_pelvis_path_is_the_pinned_route_from_the_origin():
+    target = np.zeros((60, 22, 3))
+    mask = np.zeros((60, 22, 3), bool)
+    assert pelvis_path(target, mask, 60) is None                        # nothing pinned
+    mask[40, 0, [0, 2]], target[40, 0] = True, [0.0, 0.9, 2.0]
+    path = pelvis_path(target, mask, 60)
+    assert path.shape == (41, 2)
+    assert np.allclose(path[0], 0) and np.allclose(path[40], [0.0, 2.0]) and np.allclose(path[20], [0.0, 1.0])
+    only_height = np.zeros_like(mask)
+    only_height[40, 0, 1] = True                                         # a height is not a route
+    assert pelvis_path(target, only_height, 60) is None
+    short = target.copy()
+    short[40, 0] = [0.0, 0.9, MIN_PATH_M / 2]                            # a lean, not a walk
+    assert pelvis_path(short, mask, 60) is None
+    assert pelvis_path(target, mask, 30) is None                         # the key lies past the length
+
+
+def test_warp_plays_the_clip_at_the_routes_pace():
+    clip = walking_clip(160, speed=1.0)
+    path = straight(81, speed=0.5)                                       # half the clip's pace, same way
+    out = warp_onto_path(clip, 0, path, 100)
+    assert out.shape == (100, 22, 3)
+    assert np.allclose(out[:81, 0, [0, 2]], path, atol=1e-9)             # the pelvis is on the route
+    # a foot stands on the floor at every frame, as in the clip, while the pelvis walks the route
+    # (a body dragged along the route would glide: no foot ever still)
+    assert planted_share(clip) > 0.9 and planted_share(out[10:70]) > 0.85
+    glide = np.repeat(clip[:1], 81, 0) + np.pad(path, ((0, 0), (0, 1)))[:, None, [0, 2, 1]]
+    assert planted_share(glide) == 0.0
+    # past the route's end the clip goes on at its own pace
+    assert np.diff(out[80:, 0, 2]).mean() == pytest.approx(1.0 / sk.FPS, rel=0.05)
+
+
+def test_warp_keeps_its_rate_within_limits():
+    clip = walking_clip(200, speed=1.0)
+    out = warp_onto_path(clip, 0, straight(61, speed=4.0), 61)           # asks for 4x the clip's pace
+    # the pelvis is on the route, but the clip is never played faster than the limit: the body
+    # pose relative to the pelvis at frame 60 is the clip's at frame 60 * RATE_LIMITS[1]
+    rel_out = out[60] - out[60, 0]
+    rel_clip = _sample(clip, np.array([60 * RATE_LIMITS[1]]))[0]
+    assert np.allclose(rel_out, rel_clip - rel_clip[0], atol=1e-6)
+
+
+def test_warp_turns_the_body_onto_the_route_and_starts_facing_plus_z():
+    clip = walking_clip(200, speed=1.0)
+    path = straight(121, speed=1.0, direction=(1.0, 0.0))                # the route goes +x
+    out = warp_onto_path(clip, 0, path, 121)
+    yaw = np.degrees(facing_yaw(out))
+    assert abs(yaw[0]) < 1.0                                             # frame 0 faces +z, as the model starts
+    assert np.allclose(out[0, 0, [0, 2]], 0.0)
+    assert np.abs(yaw[TURN_IN_FRAMES + 15:] - 90.0).max() < 3.0           # then walks facing its route
+    body = [j for j in range(1, sk.NUM_JOINTS) if j not in (sk.JOINT_INDEX["left_foot"], sk.JOINT_INDEX["right_foot"])]
+    bones = np.linalg.norm(out[:, body] - out[:, [sk.PARENTS[j] for j in body]], axis=-1)
+    assert np.abs(bones - bones[:1]).max() < 1e-6                        # a rigid turn: no bone stretches
+
+
+def test_speed_mismatch_prefers_a_walk_at_the_routes_pace():
+    path = straight(81, speed=1.0)
+    same, _ = speed_mismatch(walking_clip(120, 1.0)[:, 0, [0, 2]], path)
+    fast, _ = speed_mismatch(walking_clip(200, 2.0)[:, 0, [0, 2]], path)   # slowed down 2x: slow motion
+    still = np.zeros((120, 2))
+    assert same < 0.01 < fast < 0.5
+    assert speed_mismatch(still, path)[0] > 1.0
+    assert speed_mismatch(walking_clip(30, 1.0)[:, 0, [0, 2]], path)[0] == np.inf   # too short to walk it
