@@ -54,6 +54,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import numpy as np
 import torch
 
+from omni.control import XZ_LIMIT, Y_RANGE, _number
 from omni.motion.skeleton import FPS, JOINT_NAMES, MAX_FRAMES, NUM_JOINTS, joint_index
 
 __all__ = ["Constraint", "ConstraintSet", "ConstraintLoss", "parse_constraints", "constraint_conflicts",
@@ -67,8 +68,6 @@ DEFAULT_MARGIN: float = 0.01      # metres: the fast preset's keyframe tolerance
 MAX_MARGIN: float = 0.2
 MAX_CONSTRAINTS: int = 64
 MAX_FRAMES_ANY: int = 60 * FPS    # constraints of a long timeline (omni.long_motion) reach 60 s
-XZ_LIMIT: float = 20.0            # as omni.control: catches unit mistakes
-Y_RANGE: tuple[float, float] = (-1.0, 3.0)
 _AXES = ("x", "y", "z")
 _FIELDS: dict[str, tuple[str, ...]] = {
     "above": ("axis", "value"), "below": ("axis", "value"),
@@ -206,16 +205,6 @@ def _outside_distance(d: torch.Tensor) -> torch.Tensor:
 
 
 # ---------------------------------------------------------------------------- parsing
-def _number(v: Any, where: str, errors: list[str]) -> float | None:
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-        errors.append(f"{where}: must be a number, got {v!r}")
-        return None
-    if not math.isfinite(float(v)):
-        errors.append(f"{where}: {v} is not finite")
-        return None
-    return float(v)
-
-
 def _check_axis_value(axis: int, v: float, where: str, errors: list[str]) -> None:
     if axis == 1 and not Y_RANGE[0] <= v <= Y_RANGE[1]:
         errors.append(f"{where}: {v} m is outside [{Y_RANGE[0]:g}, {Y_RANGE[1]:g}] m")
