@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
+from omni.meta_json import read_meta_json
 from omni.model import CMDM, PE_BUFFER_KEYS, ModelConfig
 
 FORMAT = "omnicontrol-studio/1"
@@ -126,12 +127,7 @@ def _read_config(directory: Path) -> dict:
     path = directory / CONFIG_FILE
     if not path.is_file():
         raise ValueError(f"checkpoint {directory}: {CONFIG_FILE} not found")
-    try:
-        config = json.loads(path.read_text())
-    except json.JSONDecodeError as err:
-        raise ValueError(f"checkpoint {path}: invalid JSON ({err})") from err
-    if config.get("format") != FORMAT:
-        raise ValueError(f"checkpoint {path}: format {config.get('format')!r}, expected {FORMAT!r}")
+    config = read_meta_json(path, "checkpoint", FORMAT)
     if "model" not in config:
         raise ValueError(f"checkpoint {path}: no 'model' section")
     return config

@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
+from omni.meta_json import read_meta_json
 from omni.motion import skeleton as sk
 from omni.motion.representation import facing_yaw, mirror_joints, rotate_yaw
 
@@ -165,12 +166,7 @@ class RetrievalBank:
         for p in (meta_path, weights_path):
             if not p.is_file():
                 raise ValueError(f"retrieval bank: {p} not found (build one with `python -m omni build-bank`)")
-        try:
-            meta = json.loads(meta_path.read_text())
-        except json.JSONDecodeError as err:
-            raise ValueError(f"retrieval bank: {meta_path} is not valid JSON ({err})") from None
-        if meta.get("format") != BANK_FORMAT:
-            raise ValueError(f"retrieval bank: {meta_path} has format {meta.get('format')!r}, expected {BANK_FORMAT!r}")
+        meta = read_meta_json(meta_path, "retrieval bank", BANK_FORMAT)
         if text_encoder is not None and meta.get("text_encoder") != text_encoder:
             raise ValueError(f"retrieval bank: {meta_path} was built with text encoder {meta.get('text_encoder')!r}, "
                              f"the model uses {text_encoder!r}")

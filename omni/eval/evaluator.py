@@ -25,6 +25,7 @@ from safetensors.torch import load_file, save_file
 from torch import Tensor, nn
 from torch.nn.utils.rnn import pack_padded_sequence
 
+from omni.meta_json import read_meta_json
 from omni.motion import skeleton as sk
 from omni.motion.normalization import FeatureNorm
 
@@ -291,12 +292,7 @@ class TextMotionEvaluator(nn.Module):
         cfg_file = path / "config.json"
         if not cfg_file.is_file():
             raise ValueError(f"evaluator: {cfg_file} not found (train one with `python -m omni train-evaluator`)")
-        try:
-            cfg = json.loads(cfg_file.read_text())
-        except json.JSONDecodeError as err:
-            raise ValueError(f"evaluator: {cfg_file} is not valid JSON ({err})") from None
-        if cfg.get("format") != FORMAT:
-            raise ValueError(f"evaluator: {cfg_file} has format {cfg.get('format')!r}, expected {FORMAT!r}")
+        cfg = read_meta_json(cfg_file, "evaluator", FORMAT)
         for name in ("evaluator.safetensors", "word_vectors.safetensors"):
             if not (path / name).is_file():
                 raise ValueError(f"evaluator: {path / name} not found")
