@@ -89,11 +89,11 @@ def mutate_text(text: str, rng: random.Random) -> str:
     return text
 
 
-def case(rng: random.Random) -> tuple[str, Callable[[], Any]]:
-    """One (parser name, call) pair."""
+def case(rng: random.Random, kind: int | None = None) -> tuple[str, Callable[[], Any]]:
+    """One (parser name, call) pair; ``kind`` 0..6 picks the parser (None: at random)."""
     seed = rng.choice(SEEDS)
     control = seed.get("control") or {"joints": {"pelvis": [[0, 0, 0.9, 0]]}}
-    kind = rng.randrange(6)
+    kind = rng.randrange(7) if kind is None else kind
     if kind == 0:
         text = mutate_text(json.dumps(mutate_obj(control, rng)), rng)
         return "ControlSpec.from_json(text)", lambda: ControlSpec.from_json(text if text.strip()[:1] in "{[" else "{" + text)
@@ -121,7 +121,7 @@ def case(rng: random.Random) -> tuple[str, Callable[[], Any]]:
                                  for k2 in v] for k, v in control.get("joints", {}).items() if isinstance(v, list)}}
         text = mutate_text(json.dumps(mutate_obj(sketch, rng)), rng)
         return "parse_sketch (browser payload)", lambda: parse_sketch(text, 120)
-    if rng.random() < 0.5:
+    if kind == 5:
         rows = mutate_obj([["pelvis", 3, None, 0.1, 0.9, 0.2], ["head", 10, 0.5, None, 1.5, None]], rng)
         unit = rng.choice(["frame", "seconds", "minutes"])
         return "table_to_control (keyframe table)", lambda: table_to_control(rows, 120, unit)
@@ -136,13 +136,14 @@ def fuzz(cases: int, seed: int = 0, time_limit: float = 2.0, mem_mb: float = 64.
     tracemalloc.start()
     t0 = time.perf_counter()
     try:
-        for _ in range(cases):
-            name, call = case(rng)
+        for i in range(cases):
+            name, call = case(rng, i % 7)          # the parsers in turn: each gets cases / 7
             row = per.setdefault(name, {"cases": 0, "accepted": 0, "value_errors": 0, "crashes": 0, "hangs": 0,
                                         "over_memory": 0, "unnamed_errors": 0, "examples": []})
             row["cases"] += 1
             tracemalloc.reset_peak()
             base = tracemalloc.get_traced_memory()[0]
+            cpu0 = time.process_time()
             signal.setitimer(signal.ITIMER_REAL, time_limit)
             try:
                 call()
@@ -155,6 +156,9 @@ def fuzz(cases: int, seed: int = 0, time_limit: float = 2.0, mem_mb: float = 64.
                         row["examples"].append(f"unnamed: {str(e)[:120]}")
             except Hang:
                 row["hangs"] += 1
+                if len(row["examples"]) < 3:
+                    row["examples"].append(f"hang (> {time_limit:g} s wall clock, "
+                                           f"{time.process_time() - cpu0:.2f} s of CPU)")
             except Exception as e:  # noqa: BLE001 - what the fuzzer is looking for
                 row["crashes"] += 1
                 if len(row["examples"]) < 3:

@@ -261,7 +261,7 @@ def mutate_bvh(text: str, rng: random.Random) -> tuple[bytes, str]:
         head, _, motion = text.partition("MOTION")
         lines = [ln for ln in motion.split("\n")[3:] if ln.strip()]
         times = rng.choice([10, 100, 400]) if lines else 1
-        rows = (lines * times)[: max(1, 1_500_000 // max(1, len(lines[0]) if lines else 1))]
+        rows = (lines * times)[: max(1, 800_000 // max(1, len(lines[0]) if lines else 1))]
         ft = re.search(r"Frame Time:[^\n]*", text)
         out = f"{head}MOTION\nFrames: {len(rows)}\n{ft.group(0) if ft else 'Frame Time: 0.05'}\n" + "\n".join(rows) + "\n"
     elif kind == "gzip":
@@ -585,7 +585,9 @@ def fuzz(counts: dict[str, int], seed: int = 0, real: int = 0, time_limit: float
             raise ValueError(f"counts: unknown parser {sorted(unknown)[0]!r}")
         plan = [p for p, n in counts.items() for _ in range(n)]
         rng.shuffle(plan)
-        for parser in plan:
+        for done, parser in enumerate(plan):
+            if done and done % 1000 == 0:
+                print(f"{done:,} / {len(plan):,} cases, {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
             row = per.setdefault(parser, {"cases": 0, "accepted": 0, "value_errors": 0, "crashes": 0, "hangs": 0,
                                           "over_memory": 0, "unnamed_errors": 0, "leaks": 0, "seconds": 0.0, "max_seconds": 0.0,
                                           "max_mb": 0.0, "examples": []})
@@ -640,6 +642,29 @@ def fuzz(counts: dict[str, int], seed: int = 0, real: int = 0, time_limit: float
             "parsers": per}
 
 
+def merge(reports: list[dict[str, Any]]) -> dict[str, Any]:
+    """One report from runs of the fuzzer on disjoint parsers or seeds (counts add up)."""
+    out = {"command": " && ".join(r["command"] for r in reports), "cases": 0, "seed": [r["seed"] for r in reports],
+           "real_takes": max(r["real_takes"] for r in reports), "seconds": 0.0, "setup_seconds": 0.0,
+           "time_limit_s": min(r["time_limit_s"] for r in reports), "mem_limit_mb": min(r["mem_limit_mb"] for r in reports),
+           "parsers": {}}
+    for r in reports:
+        out["cases"] += r["cases"]
+        out["seconds"] = round(out["seconds"] + r["seconds"], 1)
+        out["setup_seconds"] = round(out["setup_seconds"] + r.get("setup_seconds", 0.0), 1)
+        for name, row in r["parsers"].items():
+            acc = out["parsers"].setdefault(name, {k: (0.0 if isinstance(v, float) else [] if isinstance(v, list) else 0)
+                                                   for k, v in row.items()})
+            for k, v in row.items():
+                if k in ("max_seconds", "max_mb"):
+                    acc[k] = max(acc[k], v)
+                elif k == "examples":
+                    acc[k] = (acc[k] + v)[:5]
+                else:
+                    acc[k] = round(acc[k] + v, 3) if isinstance(v, float) else acc[k] + v
+    return out
+
+
 def _example(row: dict[str, Any], text: str) -> None:
     if len(row["examples"]) < 5:
         row["examples"].append(text)
@@ -654,11 +679,21 @@ def main() -> int:
     ap.add_argument("--time-limit", type=float, default=10.0)
     ap.add_argument("--mem-mb", type=float, default=256.0)
     ap.add_argument("--parsers", default="", help="comma-separated subset (default: all)")
+    ap.add_argument("--counts", default="", help='JSON cases per parser, e.g. \'{"read_bvh": 10000}\' (overrides)')
+    ap.add_argument("--merge", type=Path, nargs="+", default=None,
+                    help="write the sum of these reports (runs of disjoint parsers / seeds) to --out and exit")
     ap.add_argument("--keep", type=Path, default=None, help="copy failing inputs to this folder")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "fuzz_uploads.json")
     args = ap.parse_args()
+    if args.merge:
+        rep = merge([json.loads(p.read_text()) for p in args.merge])
+        args.out.write_text(json.dumps(rep, indent=1))
+        print(f"merged {len(args.merge)} reports ({rep['cases']} cases) into {args.out}")
+        return 0
     counts = {p: args.cases if p in BVH_PARSERS else args.small_cases for p in BVH_PARSERS + SMALL_PARSERS
               if not args.parsers or p.split(" ")[0] in args.parsers.split(",")}
+    counts = {**counts, **json.loads(args.counts)} if args.counts else counts
+    counts = {p: n for p, n in counts.items() if n > 0}
     rep = fuzz(counts, args.seed, args.real, args.time_limit, args.mem_mb, args.keep)
     print("parser | cases | accepted | ValueError | crashes | hangs | over memory | unnamed | leaks | max s | max MB")
     for name, r in rep["parsers"].items():

@@ -279,6 +279,9 @@ def parse_joints(joints_raw: Any, n: int, errors: list[str], where: str = "joint
         if len(kfs) == 0:
             errors.append(f"{at}: has no keyframes")
             continue
+        if len(kfs) > n:   # at most one per frame: also bounds the work (and the errors) of a huge list
+            errors.append(f"{at}: {len(kfs):,} keyframes for a {n}-frame motion (at most one per frame)")
+            continue
         parsed: dict[int, Keyframe] = {}
         for i, kf in enumerate(kfs):
             k = _parse_keyframe(kf, f"{at}[{i}]", n, errors)

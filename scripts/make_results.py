@@ -139,6 +139,30 @@ def fuzz_section(d: dict) -> list[str]:
     return out + [""]
 
 
+def fuzz_uploads_section(d: dict) -> list[str]:
+    out = ["## Fuzzing the upload parsers (BVH, motion .npy, scene meshes)", "",
+           f"`{d['command']}` ({d['real_takes']} real takes of ../shared/mocap among the seeds; "
+           f"{d['time_limit_s']:g} s and {d['mem_limit_mb']:g} MB of new allocations allowed per input): only "
+           "`ValueError`s naming the file are allowed, and none may show a server path.", "",
+           "| parser | cases | accepted | clear errors | crashes | hangs | over memory | unnamed / leaking | "
+           "slowest (s) | most memory (MB) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    out += [f"| {name} | {p['cases']} | {p['accepted']} | {p['value_errors']} | {p['crashes']} | {p['hangs']} | "
+            f"{p['over_memory']} | {p['unnamed_errors'] + p['leaks']} | {p['max_seconds']:.2f} | {p['max_mb']:.0f} |"
+            for name, p in d["parsers"].items()]
+    return out + [""]
+
+
+def bad_inputs_section(d: dict) -> list[str]:
+    out = ["## Bad inputs through the API and the page", "",
+           f"`{d['command']}`: hand-written hostile inputs to every endpoint and to the page's fields; a clear "
+           "error names the field or file and shows no traceback or server path.", "",
+           "| where | tried | clear errors | unclear |", "|---|---|---|---|"]
+    out += [f"| {w} | {s['tried']} | {s['clear']} | {s['unclear']} |" for w, s in d["summary"].items()]
+    out += [f"* unclear: {r['where']}, {r['input']}: {r['why']} (“{r['message'][:120]}”)"
+            for r in d["inputs"] if not r["clear"]]
+    return out + [""]
+
+
 def table1_section(d: dict) -> list[str]:
     a, real = d["average"], d.get("real", {})
     return ["## Control accuracy, realism and text matching (the paper's Table 1 layout)", "",
@@ -180,6 +204,8 @@ def main() -> None:
                      ("sampler_sweep.json", sweep_section),
                      ("benchmarks/results/load.json", load_section),
                      ("benchmarks/results/fuzz_control.json", fuzz_section),
+                     ("benchmarks/results/fuzz_uploads.json", fuzz_uploads_section),
+                     ("benchmarks/results/bad_inputs.json", bad_inputs_section),
                      ("results.json", table1_section), ("quality/quality.json", quality_section)):
         d = _load(name)
         if d is None:

@@ -450,3 +450,38 @@ def test_user_text_never_runs_as_html(page) -> None:
     assert not pg.dialogs, pg.dialogs
     json_box(pg, False)
     type_into(pg, "omni-prompt", "a person walks forward")
+
+
+def test_preset_titles_and_file_names_never_run_as_html(page, tmp_path) -> None:
+    """Issue 11: an uploaded preset file's title (shown in the status line) and an upload's file
+    name are shown as text; neither runs as HTML."""
+    import json
+
+    from playwright.sync_api import expect
+
+    pg = page
+    preset = json.loads((ROOT / "examples" / "pelvis_circle.json").read_text())
+    preset["title"] = preset["name"] = '<img src=x onerror="window.__xss3=1;alert(3)">'
+    titled = tmp_path / "hostile_preset.json"
+    titled.write_text(json.dumps(preset))
+    named = tmp_path / "<img src=x onerror=window.__xss4=1>.json"
+    named.write_text('{"joints": {"pelvis": [[0, 0, 0.9, 0]]}}')
+    def upload(path) -> None:
+        clear = pg.locator("#omni-upload button[aria-label='Clear']")
+        if clear.count():                                  # the field holds an earlier file: free it
+            clear.first.click()
+            pg.wait_for_timeout(300)
+        pg.locator("#omni-upload input[type=file]").set_input_files(str(path))
+
+    json_box(pg)
+    status = pg.locator("#omni-control-status")
+    upload(titled)
+    expect(status).to_contain_text('preset file “<img src=x onerror="window.__xss3=1;alert(3)">”', timeout=15_000)
+    upload(named)
+    expect(status).to_contain_text("imported", timeout=15_000)
+    expect(status).to_contain_text("onerror=window.__xss4=1.json")  # gradio drops < >; the rest is text
+    assert status.locator("img").count() == 0
+    pg.wait_for_timeout(500)
+    assert pg.evaluate("[window.__xss3, window.__xss4]") == [None, None]
+    assert not pg.dialogs, pg.dialogs
+    json_box(pg, False)

@@ -393,3 +393,53 @@ def test_corrupt_or_missing_weights_stop_the_start_with_a_clear_message(tmp_path
     expected = {"missing": "model.safetensors not found", "bank_truncated": "retrieval_bank.safetensors is corrupt"}
     assert "cannot start" in err and expected.get(damage, "model.safetensors is corrupt or truncated") in err, err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 2
+
+
+# ---------------------------------------------------------------------- pickle, caches
+def test_no_pickle_anywhere() -> None:
+    """Shipped code never unpickles: no pickle / dill / joblib, no ``allow_pickle=True``, every
+    ``torch.load`` with ``weights_only=True``, shipped weights as safetensors + JSON + plain .npy."""
+    import re
+
+    files = [ROOT / "app.py", *(ROOT / "omni").rglob("*.py"), *(ROOT / "ui").rglob("*.py"),
+             *(ROOT / "scripts").glob("*.py")]
+    assert len(files) > 50
+    forbidden = re.compile(r"^\s*(import|from)\s+(pickle|cPickle|dill|joblib|cloudpickle)\b|allow_pickle\s*=\s*True|"
+                           r"pickle\.loads?\(", re.MULTILINE)
+    for path in files:
+        text = path.read_text()
+        assert not forbidden.search(text), path
+        for call in re.finditer(r"torch\.load\(([^()]|\([^()]*\))*\)", text):
+            assert "weights_only=True" in call.group(0), (path, call.group(0))
+    shipped = {p.suffix for p in (ROOT / "omni" / "weights").rglob("*") if p.is_file()}
+    assert shipped <= {".safetensors", ".json", ".npy", ".md"}, shipped
+
+
+def test_caches_are_bounded(tmp_path: Path) -> None:
+    """The text encoder's LRU caches, the scene card's loaded scenes and the guidance grids stay at
+    their bound however many different inputs arrive."""
+    import trimesh
+
+    from omni import scene as scene_mod
+    from omni.text import shared_text_encoder
+    from ui import scene_card
+
+    enc = shared_text_encoder("minilm")
+    enc = getattr(enc, "_inner", enc)
+    saved = enc.cache_size
+    try:
+        enc.cache_size = 5
+        for i in range(12):
+            enc.encode([f"a person walks {i} steps"])
+            enc.encode_condition([f"a person waves {i} times"], tokens=4)
+        assert len(enc._cache) == 5 and len(enc._token_cache) <= 5
+    finally:
+        enc.cache_size = saved
+    for i in range(scene_card._CACHE_MAX + 3):
+        box = trimesh.creation.box((0.3 + 0.01 * i, 0.3, 0.3))
+        box.apply_translation((0, 0.15, 1))
+        box.export(tmp_path / f"box{i}.obj")
+        scene = scene_card.load_scene_file(str(tmp_path / f"box{i}.obj"))
+        scene.sdf_grid(pitch=0.05)
+        assert len(scene_card._CACHE) <= scene_card._CACHE_MAX and len(scene_mod._GRIDS) <= scene_mod._MAX_GRIDS
+    assert len(scene_card._CACHE) == scene_card._CACHE_MAX

@@ -174,7 +174,11 @@ def check_control_text(text: Any, length: int | None = None) -> tuple[dict[str, 
         return None, ["control: JSON is nested too deeply"]
     if isinstance(obj, dict) and not obj.get("joints") and set(obj) <= {"length", "joints", "text", "meta"} \
             and obj.get("joints") in (None, {}):
-        return None, []  # {"joints": {}} means "text only"
+        own = obj.get("length")   # "text only" ({"joints": {}}); a length it gives must still be one
+        if own is not None and (isinstance(own, bool) or not isinstance(own, int) or not MIN_FRAMES <= own <= MAX_FRAMES):
+            return None, [f"control.length: {own!r} is not a frame count in {MIN_FRAMES}..{MAX_FRAMES} "
+                          f"({MIN_FRAMES / FPS:g}-{MAX_FRAMES / FPS:g} s at {FPS} fps)"]
+        return None, []
     if isinstance(obj, dict) and length is not None and "length" not in obj:
         obj = {**obj, "length": int(length)}
     errors = validate_control(obj)
