@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from omni.commands.control_input import add_control_arguments, resolve_inputs
+from omni.commands.pipeline_run import check_model_flags, denoising_progress, load_pipeline
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -29,31 +30,17 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
-    from omni.pipeline import OmniControlPipeline
-
-    if args.checkpoint is not None and args.random_init is not None:
-        raise ValueError("--checkpoint and --random-init: give one of them")
+    check_model_flags(args)
     # Validate the cheap inputs before loading a model and a text encoder (seconds).
     inputs = resolve_inputs(args)
     if inputs.preset_file is not None:
         print(inputs.describe())
-    pipe = (OmniControlPipeline.random_init(args.random_init, device=args.device) if args.random_init
-            else OmniControlPipeline.from_pretrained(args.checkpoint, device=args.device))
+    pipe = load_pipeline(args)
     overrides = {} if args.cfg_scale is None else {"cfg_scale": args.cfg_scale}
-    bar = tqdm(desc="denoising", unit="step")
-
-    def progress(step: int, total: int, _preview: np.ndarray) -> None:
-        bar.total = total
-        bar.update(step - bar.n)
-
-    try:
+    with denoising_progress() as progress:
         result = pipe.generate(inputs.text, control=inputs.control, length=inputs.length, seed=inputs.seed,
                                num_samples=inputs.num_samples, preset=inputs.preset, steps=args.steps,
                                progress=progress, **overrides)
-    finally:
-        bar.close()
     write_outputs(result, args.out, glb=not args.no_glb, video=not args.no_video)
     for i, m in enumerate(result.metrics):
         err = "n/a" if m["mean_error_m"] is None else f"{m['mean_error_m'] * 100:.2f} cm"

@@ -11,6 +11,8 @@ import argparse
 import json
 from pathlib import Path
 
+from omni.commands.pipeline_run import check_model_flags, denoising_progress, load_pipeline
+
 
 def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeline", type=Path, required=True, help="timeline JSON file (see omni.long_motion)")
@@ -28,13 +30,9 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from omni.long_motion import Timeline, generate_long
-    from omni.pipeline import OmniControlPipeline
 
-    if args.checkpoint is not None and args.random_init is not None:
-        raise ValueError("--checkpoint and --random-init: give one of them")
+    check_model_flags(args)
     if not args.timeline.is_file():
         raise ValueError(f"--timeline: file {args.timeline} not found")
     timeline = Timeline.from_json(args.timeline)       # validate before loading a model (seconds)
@@ -43,19 +41,10 @@ def run(args: argparse.Namespace) -> int:
         from omni.scene import Scene
 
         scene = Scene.load(args.scene)
-    pipe = (OmniControlPipeline.random_init(args.random_init, device=args.device) if args.random_init
-            else OmniControlPipeline.from_pretrained(args.checkpoint, device=args.device))
-    bar = tqdm(desc="denoising (all windows)", unit="step")
-
-    def progress(step: int, total: int, _preview) -> None:
-        bar.total = total
-        bar.update(step - bar.n)
-
-    try:
+    pipe = load_pipeline(args)
+    with denoising_progress("denoising (all windows)") as progress:
         result = generate_long(pipe, timeline, seed=args.seed, preset=args.preset, steps=args.steps, scene=scene,
                                overlap=args.overlap_frames, progress=progress)
-    finally:
-        bar.close()
     write_long_outputs(result, args.out, glb=not args.no_glb, scene=scene)
     s = result.seams
     print(f"{result.length / result.fps:.1f} s in {len(result.windows)} windows; seams: acceleration x"

@@ -13,6 +13,8 @@ import argparse
 import json
 from pathlib import Path
 
+from omni.commands.pipeline_run import check_model_flags, denoising_progress, load_pipeline
+
 
 def register(parser: argparse.ArgumentParser) -> None:
     src = parser.add_mutually_exclusive_group(required=True)
@@ -32,17 +34,13 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from omni.constraints import SCENE_TYPES, ConstraintSet
     from omni.control import ControlSpec
-    from omni.pipeline import OmniControlPipeline
     from omni.preset_file import load_control_or_preset
     from omni.scene import Scene
     from omni.scene_presets import load_scene_preset
 
-    if args.checkpoint is not None and args.random_init is not None:
-        raise ValueError("--checkpoint and --random-init: give one of them")
+    check_model_flags(args)
     kwargs = {k: v for k, v in (("seed", args.seed), ("steps", args.steps), ("preset", args.quality)) if v is not None}
     if args.preset is not None:
         if args.text is not None or args.control is not None:
@@ -70,19 +68,10 @@ def run(args: argparse.Namespace) -> int:
         if spec is not None and args.no_scene_terms:
             spec = ControlSpec(spec.joints, spec.length, spec.text, spec.meta,
                                tuple(c for c in spec.constraints if c.type not in SCENE_TYPES))
-    pipe = (OmniControlPipeline.random_init(args.random_init, device=args.device) if args.random_init
-            else OmniControlPipeline.from_pretrained(args.checkpoint, device=args.device))
-    bar = tqdm(desc="denoising", unit="step")
-
-    def progress(step: int, total: int, _preview) -> None:
-        bar.total = total
-        bar.update(step - bar.n)
-
-    try:
+    pipe = load_pipeline(args)
+    with denoising_progress() as progress:
         result = pipe.generate(text, control=spec, constraints=ConstraintSet((), scene=scene), progress=progress,
                                **kwargs)
-    finally:
-        bar.close()
     write_scene_outputs(result, scene, args.out)
     pen = scene_penetration(scene, result.joints[0])
     err = result.metrics[0]["max_error_m"]

@@ -12,8 +12,6 @@ import dataclasses
 import json
 from pathlib import Path
 
-import numpy as np
-
 from omni.commands.import_motion import add_import_args, import_options
 
 
@@ -113,22 +111,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _generate(args: argparse.Namespace, control):
-    from tqdm import tqdm
+    from omni.commands.pipeline_run import denoising_progress, load_pipeline
 
-    from omni.pipeline import OmniControlPipeline
-
-    if args.checkpoint is not None and args.random_init is not None:
-        raise ValueError("--checkpoint and --random-init: give one of them")
-    pipe = (OmniControlPipeline.random_init(args.random_init, device=args.device) if args.random_init
-            else OmniControlPipeline.from_pretrained(args.checkpoint, device=args.device))
-    bar = tqdm(desc="denoising", unit="step")
-
-    def progress(step: int, total: int, _preview: np.ndarray) -> None:
-        bar.total = total
-        bar.update(step - bar.n)
-
-    try:
+    pipe = load_pipeline(args)
+    with denoising_progress() as progress:
         return pipe.generate(args.text, control=control, seed=args.seed, num_samples=args.num_samples,
                              preset=args.preset, steps=args.steps, progress=progress)
-    finally:
-        bar.close()
