@@ -11,7 +11,8 @@ Two parts, each with and without the constraint terms (same prompts, controls an
 * **scenes** (``examples/scenes/*.json`` presets on our example meshes): penetration of every
   joint into the mesh (frames with a joint inside, deepest and mean depth, exact signed distance),
   the contact error (the contact keyframes: pelvis on the seat, wrist on the armrest, feet on
-  the treads), every keyframe's error, and the realism measures (``omni.eval.realism``:
+  the treads), every keyframe's error, the pelvis's fastest sink and rise (m/s: sitting down
+  is a descent, not a drop), and the realism measures (``omni.eval.realism``:
   acceleration, jerk, skating, bone CV, foot alternation, floor penetration / floating, speed
   spikes), plus seconds per motion.
 """
@@ -73,6 +74,7 @@ def main() -> int:
     from omni.commands.generate_scene import scene_penetration
     from omni.constraints import ConstraintSet
     from omni.eval.realism import realism_metrics
+    from omni.motion.skeleton import FPS
     from omni.pipeline import OmniControlPipeline
     from omni.scene_presets import load_scene_presets
 
@@ -109,6 +111,9 @@ def main() -> int:
                     **scene_penetration(scene, joints), "worst_joint": None, "worst_frame": None,
                     "contact_error_mean_m": _mean(contact), "contact_error_max_m": max(contact) if contact else None,
                     "keyframe_error_max_m": max(keys) if keys else None, "seconds": secs,
+                    # how fast the body goes down / up (a person sitting down: ~0.5 m/s at most)
+                    "pelvis_sink_m_s": float(-np.diff(joints[:, 0, 1]).min() * FPS),
+                    "pelvis_rise_m_s": float(np.diff(joints[:, 0, 1]).max() * FPS),
                     "realism": realism_metrics(joints)})
             print(preset.name, seed, {k: (v[-1]["frames_penetrating"], round(v[-1]["max_depth_m"], 3))
                                       for k, v in scenes[preset.name].items()}, flush=True)
@@ -141,14 +146,15 @@ def markdown(out: dict) -> str:
                      f"{f(a['realism']['skating'])} → {f(b['realism']['skating'])} | {f(a['realism']['bone_cv_pct'])} → "
                      f"{f(b['realism']['bone_cv_pct'])} | {f(a['seconds'], 1)} → {f(b['seconds'], 1)} |")
     lines += ["", "## Scenes (presets in examples/scenes/)", "",
-              "| preset | frames penetrating | deepest cm | mean depth cm | contact error cm (max) | accel m/s² | "
-              "skating | bone CV % | below floor cm | s / motion |", "|---|---|---|---|---|---|---|---|---|---|"]
+              "| preset | frames penetrating | deepest cm | mean depth cm | contact error cm (max) | pelvis sink m/s | "
+              "accel m/s² | skating | bone CV % | below floor cm | s / motion |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, d in out["scenes"].items():
         a, b = d["without"], d["with"]
         ce = lambda r: f"{cm(r.get('contact_error_mean_m'))} ({cm(r.get('contact_error_max_m'))})"  # noqa: E731
         lines.append(f"| {name} | {f(a['frames_penetrating'], 1)} → {f(b['frames_penetrating'], 1)} | "
                      f"{cm(a['max_depth_m'])} → {cm(b['max_depth_m'])} | {cm(a['mean_depth_m'])} → {cm(b['mean_depth_m'])} | "
-                     f"{ce(a)} → {ce(b)} | {f(a['realism']['accel_m_s2'])} → {f(b['realism']['accel_m_s2'])} | "
+                     f"{ce(a)} → {ce(b)} | {f(a.get('pelvis_sink_m_s'))} → {f(b.get('pelvis_sink_m_s'))} | "
+                     f"{f(a['realism']['accel_m_s2'])} → {f(b['realism']['accel_m_s2'])} | "
                      f"{f(a['realism']['skating'])} → {f(b['realism']['skating'])} | "
                      f"{f(a['realism']['bone_cv_pct'])} → {f(b['realism']['bone_cv_pct'])} | "
                      f"{f(a['realism']['penetration_cm'])} → {f(b['realism']['penetration_cm'])} | "
