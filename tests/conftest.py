@@ -41,3 +41,16 @@ def tiny_data(tmp_path_factory, mocap_dir: Path) -> Path:
     out = tmp_path_factory.mktemp("data") / "tiny"
     build_dataset(mocap_dir, out, workers=1, limit=6, progress=False)
     return out
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """One torch intra-op thread for a module's small tensors (faster, and on the shared 2-core
+    machine two threads spin against other jobs); a module opts in with
+    ``pytestmark = pytest.mark.usefixtures("one_torch_thread")``."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

@@ -17,12 +17,7 @@ from omni.motion.skeleton import MAX_FRAMES, MIN_FRAMES
 from omni.pipeline import GenerationCancelled, OmniControlPipeline
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _tl(*seconds: float, **extra) -> dict:

@@ -15,12 +15,7 @@ from omni.pipeline import PRESETS, default_norms
 from omni.sampling import SAMPLING_PRESETS, SamplingConfig
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_presets_are_typed_and_paper_is_the_official_method() -> None:
