@@ -54,3 +54,42 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(n)
+
+
+# One real *test* take per probed action (the split is assigned on the full take list, so these
+# stay test takes in a subset build); mirrored copies give the other side. cmu_02_04 (a jump) is
+# a train take: a build needs train clips for its statistics.
+PROBE_TAKES = ("dataset-1_walk_happy_002", "dataset-1_run_happy_001", "dataset-1_walk-back_active_001",
+               "dataset-2_walk-turn-left_elderly_012", "dataset-2_wave-right-hand_active_004",
+               "dataset-2_raise-up-both-hands_elderly_003", "dataset-2_raise-up-left-hand_elderly_012",
+               "dataset-1_bow_normal_001", "dataset-1_bye_happy_001", "dataset-1_dash_angry_001",
+               "dataset-1_walk-left_old_001", "cmu_02_04")
+
+
+@pytest.fixture(scope="session")
+def probe_data(tmp_path_factory, mocap_dir: Path) -> Path:
+    """A small real dataset with one test take per probed action (plus mirrors), 24 clips, built
+    once for test_probes and test_quality."""
+    from omni.data.build import build_dataset
+
+    out = tmp_path_factory.mktemp("probes") / "data"
+    build_dataset(mocap_dir, out, workers=1, match=list(PROBE_TAKES), progress=False)
+    return out
+
+
+@pytest.fixture(scope="session")
+def real_clips(probe_data: Path) -> dict:
+    """clip id -> (label, joints (T, 22, 3)) for every clip of ``probe_data`` with a probed label."""
+    import json
+
+    import numpy as np
+
+    from omni.eval.probes import action_label
+
+    meta = json.loads((probe_data / "meta.json").read_text())
+    out = {}
+    for cid, m in sorted(meta.items()):
+        label = action_label(m["dataset"], m["content"], m["mirrored"])
+        if label is not None:
+            out[cid] = (label, np.load(probe_data / "new_joints" / f"{cid}.npy").astype(np.float64))
+    return out

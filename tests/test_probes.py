@@ -7,46 +7,6 @@ import pytest
 from omni.eval import probes as P
 from omni.eval.prompts import USER_PROMPTS
 
-# One real *test* take per probed action (the split is assigned on the full take list, so these
-# stay test takes in a subset build); mirrored copies give the other side. cmu_02_04 (a jump) is
-# a train take: a build needs train clips for its statistics.
-TAKES = ("dataset-1_walk_happy_002", "dataset-1_run_happy_001", "dataset-1_walk-back_active_001",
-         "dataset-2_walk-turn-left_elderly_012", "dataset-2_wave-right-hand_active_004",
-         "dataset-2_raise-up-both-hands_elderly_003", "dataset-2_raise-up-left-hand_elderly_012",
-         "dataset-1_bow_normal_001", "dataset-1_bye_happy_001", "dataset-1_dash_angry_001",
-         "dataset-1_walk-left_old_001", "cmu_02_04")
-
-
-def build_probe_data(mocap_dir, out):
-    """A small real dataset with one test take per probed action (plus mirrors), 24 clips."""
-    from omni.data.build import build_dataset
-
-    build_dataset(mocap_dir, out, workers=1, match=list(TAKES), progress=False)
-    return out
-
-
-def load_labelled(data):
-    """clip id -> (label, joints (T, 22, 3)) for every clip with a probed label, from meta.json."""
-    import json
-
-    meta = json.loads((data / "meta.json").read_text())
-    out = {}
-    for cid, m in sorted(meta.items()):
-        label = P.action_label(m["dataset"], m["content"], m["mirrored"])
-        if label is not None:
-            out[cid] = (label, np.load(data / "new_joints" / f"{cid}.npy").astype(np.float64))
-    return out
-
-
-@pytest.fixture(scope="module")
-def probe_data(tmp_path_factory, mocap_dir):
-    return build_probe_data(mocap_dir, tmp_path_factory.mktemp("probes") / "data")
-
-
-@pytest.fixture(scope="module")
-def real_clips(probe_data):
-    return load_labelled(probe_data)
-
 
 def test_labels_follow_mirroring():
     assert P.action_label("dataset-2", "wave-left-hand", mirrored=True) == "wave_right"
