@@ -15,23 +15,10 @@ from __future__ import annotations
 import pytest
 import trimesh
 
-from test_browser import ARGS, CHROMIUM, open_page  # noqa: F401  (skip marker / CI rule come with it)
+# the browser / page fixtures (one chromium and one studio page per module) and the CI rule come with it
+from test_browser import CHROMIUM, browser, page  # noqa: F401
 
 pytestmark = pytest.mark.skipif(not CHROMIUM.exists(), reason="chromium not installed: apt-get install -y chromium")
-
-
-@pytest.fixture(scope="module")
-def page():
-    import os
-
-    os.environ.setdefault("PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD", "1")
-    sync_api = pytest.importorskip("playwright.sync_api")
-    with sync_api.sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
-        pg = open_page(b)
-        yield pg
-        pg.context.close()
-        b.close()
 
 
 def _cell_texts(pg, selector: str) -> list[str]:
