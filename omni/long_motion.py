@@ -168,6 +168,8 @@ def _load(obj: Any) -> tuple[Any, list[str]]:
         return json.loads(obj), []
     except json.JSONDecodeError as err:
         return None, [f"timeline: malformed JSON at line {err.lineno} column {err.colno}: {err.msg}"]
+    except RecursionError:   # '{"a": [[[[...' 100 000 deep: the decoder's recursion, as omni.control
+        return None, ["timeline: JSON is nested too deeply"]
 
 
 def _seconds(v: Any, where: str, errors: list[str]) -> float | None:

@@ -48,6 +48,7 @@ def _tl(*seconds: float, **extra) -> dict:
                                                                               "axis": "y", "value": 1.4}]}}]},
      "segments[0].control.constraints[0]: contradicts the keyframe segments[0].control.joints.head frame 50"),
     ("{not json", "timeline: malformed JSON"),
+    ('{"segments": ' + "[" * 100_000, "timeline: JSON is nested too deeply"),
 ])
 def test_bad_timelines_name_the_field(bad, field):
     errors = validate_timeline(bad)
