@@ -32,13 +32,18 @@ def _f(v, digits: int = 3, unit: str = "") -> str:
     return str(v)
 
 
+def _header(*columns: str) -> list[str]:
+    """A markdown table's header row and its separator, one ``---`` per column."""
+    return ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+
+
 def speed_section(d: dict) -> list[str]:
     out = ["## Speed and keyframe accuracy per preset", "",
            f"`.venv/bin/python benchmarks/bench_sampling.py --checkpoint omni/weights/default --threads {d['threads']} "
            f"--presets {','.join(r['preset'] for r in d['rows'])} --out docs/results/bench_sampling.json` ({d['control']}; "
            f"{d['threads']} torch threads; weights `{d['weights']}`).", "",
-           "| preset | sampler | guidance | start | s / sample | mean keyframe err (m) | max err (m) | "
-           "keyframes that spike | bone CV | guidance iterations |", "|---|---|---|---|---|---|---|---|---|---|"]
+           *_header("preset", "sampler", "guidance", "start", "s / sample", "mean keyframe err (m)", "max err (m)",
+                    "keyframes that spike", "bone CV", "guidance iterations")]
     for r in d["rows"]:
         out.append(f"| {r['preset']} | {r['sampler']} | {r['guidance']} | {r.get('init', '–')} | {_f(r['seconds'], 2)} | "
                    f"{_f(r['mean_error_m'], 4)} | {_f(r['max_error_m'], 4)} | {_f(r.get('keyframe_spike_share'), 2)} | "
@@ -55,9 +60,9 @@ def control_section(d: dict) -> list[str]:
            "A keyframe *spikes* when the controlled joint's second difference there exceeds max(3 cm, 1.5 × its "
            "95th percentile in real clips); *neighbour error* is the 95th percentile distance from the target one "
            "frame before / after a keyframe.", "",
-           "| scenario | setting | mean err (m) | max err (m) | keyframes that spike | max accel at key (m) | "
-           "neighbour err (m) | bone CV | mean accel (m/s²) | skating | s / sample |",
-           "|---|---|---|---|---|---|---|---|---|---|---|"]
+           *_header("scenario", "setting", "mean err (m)", "max err (m)", "keyframes that spike",
+                    "max accel at key (m)", "neighbour err (m)", "bone CV", "mean accel (m/s²)", "skating",
+                    "s / sample")]
     for r in d["rows"]:
         out.append(f"| {r['scenario']} | {r['setting']} | {_f(r['mean_error_m'], 4)} | {_f(r['max_error_m'], 4)} | "
                    f"{_f(r['keyframe_spike_share'], 2)} | {_f(r['max_keyframe_accel_m'], 3)} | "
@@ -75,15 +80,14 @@ def retrieval_section(d: dict) -> list[str]:
            f"user prompts ({d['prompts_per_label']} per label × {d['seeds']} seeds, {d['seconds']} s each), no control. "
            "*novelty*: mean per-joint distance between a sample and the bank clip window it started from "
            "(0 would be a replay); *diversity*: mean pairwise distance between samples of one prompt.", "",
-           "| start | prompt probes passed | worst label | labels with accel ≤ 1.3× real | skating | bone CV | "
-           "diversity (m) | novelty (m) | s / sample |", "|---|---|---|---|---|---|---|---|---|"]
+           *_header("start", "prompt probes passed", "worst label", "labels with accel ≤ 1.3× real", "skating",
+                    "bone CV", "diversity (m)", "novelty (m)", "s / sample")]
     for r in d["rows"]:
         out.append(f"| {r['setting']} | {_f(r['probe_pass'], 2)} | {_f(r['min_label_probe_pass'], 2)} | "
                    f"{_f(r['acc_within_1.3x_share'], 2)} | {_f(r['skating'], 3)} | {_f(r['bone_cv'], 3)} | "
                    f"{_f(r['diversity_m'], 3)} | {_f(r['novelty_m'], 3)} | {_f(r['s_per_sample'], 2)} |")
     labels = list(d["rows"][0]["labels"])
-    out += ["", "Probe pass rate per label:", "", "| start | " + " | ".join(labels) + " |",
-            "|---|" + "---|" * len(labels)]
+    out += ["", "Probe pass rate per label:", "", *_header("start", *labels)]
     for r in d["rows"]:
         out.append(f"| {r['setting']} | " + " | ".join(_f(r["labels"][lab]["probe_pass"], 2) for lab in labels) + " |")
     return out + [""]
@@ -96,8 +100,8 @@ def curve_section(d: dict) -> list[str]:
            "--base-steps 3759 --out docs/results/training_curve.json --png docs/results/training_curve.png` — x0 MSE "
            "of denoising the same validation clips at fixed noise levels, and from pure noise (`fast`, no retrieval) "
            "the probe pass rate on user prompts of " + ", ".join(d["probe_labels"]) + ".", "",
-           "| checkpoint | steps | " + " | ".join(f"x0 MSE t={t}" for t in levels) +
-           " | probes passed | mean accel (m/s²) | skating |", "|---|---|" + "---|" * (len(levels) + 3)]
+           *_header("checkpoint", "steps", *(f"x0 MSE t={t}" for t in levels), "probes passed", "mean accel (m/s²)",
+                    "skating")]
     for r in d["rows"]:
         out.append(f"| {r['checkpoint']} | {r['steps']} | " +
                    " | ".join(_f(r["x0_mse"][str(t)] if str(t) in r["x0_mse"] else r["x0_mse"].get(t), 3)
@@ -112,8 +116,7 @@ def sweep_section(d: dict) -> list[str]:
     out = ["## Sampling from pure noise: steps, sampler, CFG", "",
            "`.venv/bin/python benchmarks/sampler_sweep.py --checkpoint omni/weights/default --seeds "
            f"{d['seeds']} --out docs/results/sampler_sweep.json` — no control, no retrieval, default guidance.", "",
-           "| setting | prompt probes passed | mean accel (m/s²; real ≈ 3.8) | skating | s / sample |",
-           "|---|---|---|---|---|"]
+           *_header("setting", "prompt probes passed", "mean accel (m/s²; real ≈ 3.8)", "skating", "s / sample")]
     out += [f"| {r['setting']} | {_f(r['probe_pass'], 2)} | {_f(r['mean_acceleration'], 1)} | "
             f"{_f(r['foot_skating'], 2)} | {_f(r['s_per_sample'], 2)} |" for r in d["rows"]]
     return out + [""]
@@ -122,8 +125,8 @@ def sweep_section(d: dict) -> list[str]:
 def load_section(d: dict) -> list[str]:
     out = ["## Many users at once", "", f"`{d['command']}` (machine load average before: "
            f"{d.get('load_average_before')}). Lost must be 0; every completed job's GLB is validated.", "",
-           "| concurrency | users | submitted | completed | cancelled | disconnected | failed | lost | latency p50 / p95 (s) "
-           "| queue wait p50 / p95 (s) | peak server memory (MB) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+           *_header("concurrency", "users", "submitted", "completed", "cancelled", "disconnected", "failed", "lost",
+                    "latency p50 / p95 (s)", "queue wait p50 / p95 (s)", "peak server memory (MB)")]
     out += [f"| {r['concurrency']} | {r['users']} | {r['submitted']} | {r['completed']} | {r['cancelled']} | "
             f"{r['disconnected']} | {r['failed']} | {r['lost']} | {_f(r['latency_p50_s'], 1)} / {_f(r['latency_p95_s'], 1)} | "
             f"{_f(r['queue_wait_p50_s'], 1)} / {_f(r['queue_wait_p95_s'], 1)} | {_f(r['server_peak_rss_mb'], 0)} |"
@@ -133,7 +136,7 @@ def load_section(d: dict) -> list[str]:
 
 def fuzz_section(d: dict) -> list[str]:
     out = ["## Fuzzing the control parsers", "", f"`{d['command']}`: only clear `ValueError`s are allowed.", "",
-           "| parser | cases | accepted | clear errors | crashes | hangs | over memory |", "|---|---|---|---|---|---|---|"]
+           *_header("parser", "cases", "accepted", "clear errors", "crashes", "hangs", "over memory")]
     out += [f"| {name} | {p['cases']} | {p['accepted']} | {p['value_errors']} | {p['crashes']} | {p['hangs']} | "
             f"{p['over_memory']} |" for name, p in d["parsers"].items()]
     return out + [""]
@@ -144,8 +147,8 @@ def fuzz_uploads_section(d: dict) -> list[str]:
            f"`{d['command']}` ({d['real_takes']} real takes of ../shared/mocap among the seeds; "
            f"{d['time_limit_s']:g} s and {d['mem_limit_mb']:g} MB of new allocations allowed per input): only "
            "`ValueError`s naming the file are allowed, and none may show a server path.", "",
-           "| parser | cases | accepted | clear errors | crashes | hangs | over memory | unnamed / leaking | "
-           "slowest (s) | most memory (MB) |", "|---|---|---|---|---|---|---|---|---|---|"]
+           *_header("parser", "cases", "accepted", "clear errors", "crashes", "hangs", "over memory",
+                    "unnamed / leaking", "slowest (s)", "most memory (MB)")]
     out += [f"| {name} | {p['cases']} | {p['accepted']} | {p['value_errors']} | {p['crashes']} | {p['hangs']} | "
             f"{p['over_memory']} | {p['unnamed_errors'] + p['leaks']} | {p['max_seconds']:.2f} | {p['max_mb']:.0f} |"
             for name, p in d["parsers"].items()]
@@ -156,7 +159,7 @@ def bad_inputs_section(d: dict) -> list[str]:
     out = ["## Bad inputs through the API and the page", "",
            f"`{d['command']}`: hand-written hostile inputs to every endpoint and to the page's fields; a clear "
            "error names the field or file and shows no traceback or server path.", "",
-           "| where | tried | clear errors | unclear |", "|---|---|---|---|"]
+           *_header("where", "tried", "clear errors", "unclear")]
     out += [f"| {w} | {s['tried']} | {s['clear']} | {s['unclear']} |" for w, s in d["summary"].items()]
     out += [f"* unclear: {r['where']}, {r['input']}: {r['why']} (“{r['message'][:120]}”)"
             for r in d["inputs"] if not r["clear"]]
@@ -186,8 +189,7 @@ def quality_section(d: dict) -> list[str]:
     if isinstance(overall, dict) and overall:
         flat = {k: v for k, v in overall.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
         if flat:
-            lines += ["", "| " + " | ".join(flat) + " |", "|" + "---|" * len(flat),
-                      "| " + " | ".join(_f(v, 3) for v in flat.values()) + " |"]
+            lines += ["", *_header(*flat), "| " + " | ".join(_f(v, 3) for v in flat.values()) + " |"]
     return lines + [""]
 
 
@@ -205,8 +207,8 @@ def long_and_scene_lines(lm: dict | None, sc: dict | None) -> list[str]:
                 "([docs/results/long_motion.md](docs/results/long_motion.md))."]
     if sc and sc.get("scenes"):
         cm = lambda v: "–" if v is None else f"{v * 100:.1f}"  # noqa: E731
-        out += ["", f"| scene preset ({sc['seeds']} seeds; without → with the scene terms) | frames penetrating | "
-                "deepest cm | contact error cm | pelvis sink m/s | bone CV % |", "|---|---|---|---|---|---|"]
+        out += ["", *_header(f"scene preset ({sc['seeds']} seeds; without → with the scene terms)",
+                             "frames penetrating", "deepest cm", "contact error cm", "pelvis sink m/s", "bone CV %")]
         for name, d in sc["scenes"].items():
             a, b = d["without"], d["with"]
             out.append(f"| {name.removeprefix('scene_')} | {_f(a['frames_penetrating'], 1)} → {_f(b['frames_penetrating'], 1)} | "
@@ -258,13 +260,12 @@ def main() -> None:
     block = [README_BEGIN, ""]
     sp, rt = _load("bench_sampling.json"), _load("retrieval.json")
     if sp:
-        block += ["| preset | s / 196-frame controlled sample | mean keyframe error | keyframes that spike | bone CV |",
-                  "|---|---|---|---|---|"]
+        block += _header("preset", "s / 196-frame controlled sample", "mean keyframe error", "keyframes that spike",
+                         "bone CV")
         block += [f"| `{r['preset']}` | {_f(r['seconds'], 2)} | {_f(r['mean_error_m'] * 100, 2)} cm | "
                   f"{_f(r.get('keyframe_spike_share'), 2)} | {_f(r.get('bone_length_cv'), 3)} |" for r in sp["rows"]]
     if rt:
-        block += ["", "| start (no control, user prompts) | prompt probes passed | skating | novelty (m) |",
-                  "|---|---|---|---|"]
+        block += ["", *_header("start (no control, user prompts)", "prompt probes passed", "skating", "novelty (m)")]
         block += [f"| {r['setting']} | {_f(r['probe_pass'], 2)} | {_f(r['skating'], 3)} | {_f(r['novelty_m'], 3)} |"
                   for r in rt["rows"]]
     block += long_and_scene_lines(_load("long_motion.json"), _load("scene_constraints.json"))
