@@ -243,6 +243,13 @@ def test_absurd_frame_time_is_refused_before_resampling(tmp_path: Path) -> None:
     _refused_within(lambda: load_motion(path), r"walk.bvh: 60 frames at 1e-06 fps resampled to 20 fps are "
                                                r"1,180,000,001 frames, more than 72,000", mb=10)
     _refused_within(lambda: load_motion(path, fps=1e9, up_axis=3), "up_axis: 3 is not one of", mb=10)
+    import numpy as np
+
+    joints = synthetic_walk()
+    joints[10, 5, 0] = 1e300                 # finite, but inf once the result is float32
+    np.save(tmp_path / "far.npy", joints)
+    _refused_within(lambda: load_motion(tmp_path / "far.npy", up_axis="y", scale=1.0),
+                    r"far.npy: joint positions overflow or leave ±100000 m at frame 10", mb=20)
 
 
 def test_hostile_npy_is_refused_without_allocating_or_unpickling(tmp_path: Path) -> None:

@@ -37,6 +37,7 @@ from omni.motion import skeleton as sk
 
 FLOOR_MODES = ("auto", "lowest_foot", "keep")
 MAX_IMPORT_FRAMES: int = 72_000       # frames after resampling: an hour at 20 fps (~40 MB of joints)
+MAX_POSITION_M: float = 1e5           # metres from the origin: beyond is an overflow, not a motion
 BVH_MAGIC = ("HIERARCHY",)
 
 
@@ -163,9 +164,11 @@ def _finish(joints: np.ndarray, src_fps: float, fps: float | None, where: str, *
             raise ValueError(f"{where}: scale={scale} makes the body {metres:.3g} m tall, not a human height")
     height = estimate_stature(joints) * scale
     joints = joints * scale
-    if not np.isfinite(joints).all():    # huge OFFSETs or values overflow forward kinematics
-        t = int(np.argwhere(~np.isfinite(joints))[0, 0])
-        raise ValueError(f"{where}: joint positions overflow to NaN or inf at frame {t} (absurd OFFSET or channel values)")
+    # Huge OFFSETs or channel values overflow forward kinematics, or the float32 result.
+    bad = ~np.isfinite(joints).all(axis=(1, 2)) | (np.abs(joints) > MAX_POSITION_M).any(axis=(1, 2))
+    if bad.any():
+        raise ValueError(f"{where}: joint positions overflow or leave ±{MAX_POSITION_M:g} m at frame "
+                         f"{int(np.flatnonzero(bad)[0])} (absurd OFFSET or channel values)")
     out_fps = src_fps if fps is None else float(fps)
     if fps is not None:
         frames_out = (len(joints) - 1) * out_fps / src_fps + 1
