@@ -18,6 +18,7 @@ import numpy as np
 from omni.motion.representation import facing_yaw, rotate_yaw
 
 MIN_PATH_M = 0.3          # a shorter pelvis path is a pose, not a route: no warping
+MIN_MOVING_SHARE = 0.6    # a route that moves on fewer of its frames is not walked either
 RATE_LIMITS = (0.5, 2.0)  # clip frames per output frame
 PLAYBACK_RATES = (1.0, 0.75, 0.5)  # constant rates a clip is tried at when picking one for a path
 SLOW_MOTION_COST = 0.2    # per unit of |log rate|: a walk in slow motion is a worse start than a real one
@@ -30,7 +31,8 @@ _TURN_SMOOTH_FRAMES = 4.0   # σ of the low-pass on the turn onto the path
 def pelvis_path(target: np.ndarray, mask: np.ndarray, length: int) -> np.ndarray | None:
     """The pelvis route a control asks for: ``(last + 1, 2)`` xz per frame from frame 0 (the
     origin, where every motion starts) to the last keyframe with both pelvis x and z pinned,
-    linear between keyframes; None when the control pins no such route of ``MIN_PATH_M``.
+    linear between keyframes; None when the control pins no such route of ``MIN_PATH_M``, or
+    one that moves on fewer than ``MIN_MOVING_SHARE`` of its frames.
     ``target`` / ``mask`` ``(T, 22, 3)`` metres / bool, ``T >= length``."""
     keyed = np.nonzero(mask[:length, 0, 0] & mask[:length, 0, 2])[0]
     keyed = keyed[keyed > 0]
@@ -40,7 +42,12 @@ def pelvis_path(target: np.ndarray, mask: np.ndarray, length: int) -> np.ndarray
     xz = np.concatenate([np.zeros((1, 2)), target[keyed][:, 0, [0, 2]].astype(np.float64)])
     t = np.arange(frames[-1] + 1)
     path = np.stack([np.interp(t, frames, xz[:, 0]), np.interp(t, frames, xz[:, 1])], -1)
-    return path if arc_length(path)[-1] >= MIN_PATH_M else None
+    if arc_length(path)[-1] < MIN_PATH_M:
+        return None
+    # A route that mostly stands (walk up to a chair, then sit for seconds) is a place to be, not
+    # a way to walk: no walk is laid onto it (measured: its pace picked a dance for the approach).
+    moving = np.linalg.norm(np.diff(_lowpass(path), axis=0), axis=-1) > _STILL_M_PER_FRAME
+    return path if moving.mean() >= MIN_MOVING_SHARE else None
 
 
 def arc_length(xz: np.ndarray) -> np.ndarray:

@@ -105,3 +105,13 @@ def test_speed_mismatch_prefers_a_walk_at_the_routes_pace():
     assert same < 0.01 < fast < 0.5
     assert speed_mismatch(still, path)[0] > 1.0
     assert speed_mismatch(walking_clip(30, 1.0)[:, 0, [0, 2]], path)[0] == np.inf   # too short to walk it
+
+
+def test_a_route_that_mostly_stands_is_not_walked():
+    """Walk up to a chair in 2 s, then sit still for 6 s: a place to be, not a way to walk."""
+    target = np.zeros((160, 22, 3))
+    mask = np.zeros((160, 22, 3), bool)
+    for f in range(40, 160, 5):
+        mask[f, 0, [0, 2]], target[f, 0] = True, [0.0, 0.5, 1.5]
+    assert pelvis_path(target, mask, 160) is None
+    assert pelvis_path(target, mask, 60) is not None          # the approach alone is a route
