@@ -40,6 +40,12 @@ def browser():
         b.close()
 
 
+# Waits, not speed checks (timings live in benchmarks/): a run or page load on a 2-core machine
+# shared with other test processes took over a minute, and a timed-out wait is a false failure.
+LOAD_TIMEOUT_MS = 90_000
+RUN_TIMEOUT_MS = 180_000
+
+
 def open_page(browser, viewport=DESKTOP, **context_args):
     """A fresh browser context (its own gradio session) on the studio."""
     _, url = studio()
@@ -50,7 +56,7 @@ def open_page(browser, viewport=DESKTOP, **context_args):
     pg.on("pageerror", lambda e: pg.errors.append(str(e)))
     pg.on("dialog", lambda d: (pg.dialogs.append(d.message), d.dismiss()))
     pg.goto(url)
-    pg.wait_for_selector("#omni-sketcher canvas.sk-top", timeout=30_000)
+    pg.wait_for_selector("#omni-sketcher canvas.sk-top", timeout=LOAD_TIMEOUT_MS)
     return pg
 
 
@@ -95,7 +101,7 @@ def pick_preset(pg, name: str) -> None:
     pg.locator("#omni-preset label").filter(has_text=name).first.click()
 
 
-def generate(pg, timeout: float = 60_000) -> None:
+def generate(pg, timeout: float = RUN_TIMEOUT_MS) -> None:
     from playwright.sync_api import expect
 
     # The previous run's "done" may still be on the page when the click lands: wait for this run's
@@ -165,7 +171,7 @@ def test_sketch_generate_and_view(page, tmp_path) -> None:
     for name in ("motion_1.glb", "motion_1.bvh", "joints.npy", "control.json", "metrics.json"):
         assert name in downloads, downloads
     pg.locator("#omni-model").scroll_into_view_if_needed()                   # the viewer renders when on screen
-    pg.wait_for_selector("#omni-model canvas", timeout=30_000)
+    pg.wait_for_selector("#omni-model canvas", timeout=LOAD_TIMEOUT_MS)
     pg.wait_for_timeout(2500)  # let the viewer draw a few frames of the animation for the picture
     assert canvas_has_picture(pg, "#omni-model canvas")
     screenshot = Path(os.environ.get("OMNI_SCREENSHOT") or tmp_path / "studio.png")
@@ -272,7 +278,7 @@ def test_4_phone_layout_fits_and_is_tappable(browser) -> None:
         pg.locator("#preset-kick_point").tap()
         expect(pg.locator("#omni-control-status")).to_contain_text("keyframe", timeout=10_000)
         pg.locator("#omni-generate").tap()
-        expect(pg.locator("#omni-progress")).to_contain_text("done", timeout=60_000)
+        expect(pg.locator("#omni-progress")).to_contain_text("done", timeout=RUN_TIMEOUT_MS)
         expect(pg.locator("#omni-metrics")).to_contain_text("mean error", timeout=10_000)
         pg.wait_for_timeout(500)
         width = pg.evaluate("document.documentElement.scrollWidth")
