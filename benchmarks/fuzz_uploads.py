@@ -33,6 +33,7 @@ import io
 import json
 import random
 import re
+import shlex
 import shutil
 import signal
 import sys
@@ -702,7 +703,7 @@ def main() -> int:
         for ex in r["examples"]:
             print(f"    {ex}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"command": "python benchmarks/fuzz_uploads.py " + " ".join(sys.argv[1:]), **rep},
+    args.out.write_text(json.dumps({"command": shlex.join(["python", "benchmarks/fuzz_uploads.py", *sys.argv[1:]]), **rep},
                                    indent=1))
     bad = sum(r["crashes"] + r["hangs"] + r["over_memory"] + r["unnamed_errors"] + r["leaks"]
               for r in rep["parsers"].values())

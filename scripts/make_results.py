@@ -161,7 +161,7 @@ def bad_inputs_section(d: dict) -> list[str]:
            "error names the field or file and shows no traceback or server path.", "",
            *_header("where", "tried", "clear errors", "unclear")]
     out += [f"| {w} | {s['tried']} | {s['clear']} | {s['unclear']} |" for w, s in d["summary"].items()]
-    out += [f"* unclear: {r['where']}, {r['input']}: {r['why']} (“{r['message'][:120]}”)"
+    out += [f"* unclear: {r['where']}, {r['input']}: {r['why']} (“{' '.join(r['message'].split())[:120]}”)"
             for r in d["inputs"] if not r["clear"]]
     return out + [""]
 
