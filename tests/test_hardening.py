@@ -450,3 +450,32 @@ def test_caches_are_bounded(tmp_path: Path) -> None:
         scene.sdf_grid(pitch=0.05)
         assert len(scene_card._CACHE) <= scene_card._CACHE_MAX and len(scene_mod._GRIDS) <= scene_mod._MAX_GRIDS
     assert len(scene_card._CACHE) == scene_card._CACHE_MAX
+
+
+def test_the_server_refuses_uploads_over_its_limit(tmp_path: Path) -> None:
+    """gradio's own upload route (what every file field posts to) stops at app.MAX_UPLOAD (16 MB),
+    before any parser sees the file; a small upload still goes through."""
+    import urllib.error
+    import urllib.request
+    import uuid
+
+    import app
+    from test_app import studio
+
+    _, url = studio()
+    assert app.MAX_UPLOAD == "16mb"
+
+    def post(size: int) -> int:
+        boundary = uuid.uuid4().hex
+        body = (f"--{boundary}\r\nContent-Disposition: form-data; name=\"files\"; filename=\"take.bvh\"\r\n"
+                "Content-Type: application/octet-stream\r\n\r\n").encode() + b" " * size + f"\r\n--{boundary}--\r\n".encode()
+        req = urllib.request.Request(f"{url.rstrip('/')}/gradio_api/upload", data=body, method="POST",
+                                     headers={"Content-Type": f"multipart/form-data; boundary={boundary}"})
+        try:
+            with urllib.request.urlopen(req, timeout=60) as r:
+                return r.status
+        except urllib.error.HTTPError as e:
+            return e.code
+
+    assert post(17 * 2**20) == 413
+    assert post(1000) == 200
