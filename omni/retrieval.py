@@ -34,6 +34,7 @@ CONTROL_FIT_SCALE = 0.5   # with a control, this RMS keyframe fit (m) of a clip 
 PATH_PACE_SCALE = 0.25    # with a pelvis route, this pace mismatch costs 1.0 of caption similarity
 TEXT_SHORTLIST_MARGIN = 0.15  # with a control, clips within this caption similarity of the best compete on fit
 MAX_PACE_COST = 0.5       # a clip that walks a route worse than this cannot walk it
+MAX_FIT_M = 0.3           # keyframes no clip of the prompt's kind meets within this (RMS, m) pick no clip
 
 
 def stats_fingerprint(feature_norm: Any) -> str:
@@ -274,7 +275,8 @@ class RetrievalBank:
         - any other control: caption similarity minus the RMS keyframe fit over
           ``CONTROL_FIT_SCALE`` (:meth:`control_fit`), each with its best window;
         - with a control, only clips within ``TEXT_SHORTLIST_MARGIN`` of the best caption compete
-          (for a route, unless none of them walks it within ``MAX_PACE_COST``);
+          (for a route, unless none of them walks it within ``MAX_PACE_COST``; for keyframes,
+          none within ``MAX_FIT_M`` falls back to the prompt alone);
         - no control: caption similarity, clips long enough first, a random window.
         """
         from omni.path_warp import pelvis_path
@@ -298,6 +300,10 @@ class RetrievalBank:
         # A route none of the prompt's clips can walk (a violinist on a circle) is walked by the
         # best walker of any caption: a glide is no way to follow a path.
         shortlist = text >= text.max() - TEXT_SHORTLIST_MARGIN
+        if path is None and not fit[shortlist].min() <= MAX_FIT_M:
+            # no clip of the prompt's kind is near the keyframes: the fit would only pick the least
+            # bad of poor starts (measured: the chair preset's legs then grazed the chair by 3 cm)
+            return self.starts(text_emb, length, k=k, margin=margin)
         walkable = path is None or fit[shortlist].min() <= MAX_PACE_COST
         if walkable and np.isfinite(fit[shortlist]).any():
             score = np.where(shortlist, score, -np.inf)

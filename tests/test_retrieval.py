@@ -107,6 +107,14 @@ def test_a_control_picks_the_clip_that_already_meets_it(pipe_and_bank):
     assert (best.clip, best.mirror, best.frame) == (clip, True, 8) and best.fit["fit_m"] < 0.02
     with pytest.raises(ValueError, match="no keyframe"):
         bank.control_fit(target, np.zeros_like(mask), n)
+    # keyframes no clip comes near (a wrist 1.5 m above the head) pick by the prompt alone
+    far = np.zeros_like(mask)
+    far[n // 2, 21, 1] = True
+    high = np.zeros((n, 22, 3))
+    high[n // 2, 21, 1] = 3.0
+    alone = bank.starts(pooled, n, high, far)
+    assert alone[0].fit == {} and alone[0].frame is None
+    assert [s.clip for s in alone] == [s.clip for s in bank.starts(pooled, n)]
     # a pelvis route: the start is laid onto it (walked), ranked by pace
     route = np.zeros((n, 22, 3), bool)
     route[n - 1, 0, [0, 2]] = True
