@@ -88,6 +88,7 @@ class RetrievalBank:
         self.captions, self.caption_clip, self.caption_mirror = captions, caption_clip, caption_mirror
         self.caption_emb = torch.nn.functional.normalize(caption_emb.float(), dim=-1)
         self.text_encoder, self.fingerprint = text_encoder, fingerprint
+        self._backwardness: np.ndarray | None = None
 
     # ------------------------------------------------------------------ build / io
     @classmethod
@@ -264,6 +265,23 @@ class RetrievalBank:
         cost = np.repeat(np.array([f[0] for f in fits])[:, None], 2, 1)
         return cost, np.repeat(np.array([f[1] for f in fits], dtype=np.int64)[:, None], 2, 1)
 
+    def backwardness(self) -> np.ndarray:
+        """``(clips,)`` how far each clip travels other than the way it faces, over its moving
+        frames: 0 walking forwards, 0.5 sideways, 1 backwards (cached)."""
+        if self._backwardness is None:
+            out = np.zeros(len(self))
+            for c in range(len(self)):
+                joints = self.joints(c).astype(np.float64)
+                travel = np.diff(joints[:, 0, [0, 2]], axis=0)
+                moving = np.linalg.norm(travel, axis=-1) > 0.01           # faster than 0.2 m/s
+                if moving.any():
+                    yaw = facing_yaw(joints[:-1][moving])
+                    facing = np.stack([np.sin(yaw), np.cos(yaw)], -1)
+                    unit = travel[moving] / np.linalg.norm(travel[moving], axis=-1, keepdims=True)
+                    out[c] = (1.0 - float((facing * unit).sum(-1).mean())) / 2.0
+            self._backwardness = out
+        return self._backwardness
+
     def starts(self, text_emb: torch.Tensor, length: int, target: np.ndarray | None = None,
                mask: np.ndarray | None = None, k: int = 8, margin: float = 0.05) -> list[Start]:
         """The best starting clips for a ``length``-frame motion of a prompt (pooled embedding
@@ -275,7 +293,8 @@ class RetrievalBank:
         - any other control: caption similarity minus the RMS keyframe fit over
           ``CONTROL_FIT_SCALE`` (:meth:`control_fit`), each with its best window;
         - with a control, only clips within ``TEXT_SHORTLIST_MARGIN`` of the best caption compete
-          (for a route, unless none of them walks it within ``MAX_PACE_COST``; for keyframes,
+          (for a route, unless none of them walks it within ``MAX_PACE_COST``: then any clip
+          competes, walking forwards preferred (:meth:`backwardness`); for keyframes,
           none within ``MAX_FIT_M`` falls back to the prompt alone);
         - no control: caption similarity, clips long enough first, a random window.
         """
@@ -307,6 +326,8 @@ class RetrievalBank:
         walkable = path is None or fit[shortlist].min() <= MAX_PACE_COST
         if walkable and np.isfinite(fit[shortlist]).any():
             score = np.where(shortlist, score, -np.inf)
+        elif path is not None:   # any caption walks the route: forwards, unless the prompt said otherwise
+            score = score - self.backwardness()[:, None] / PATH_PACE_SCALE
         order = np.argsort(-score, axis=None)[:k]
         order = order[score.flat[order] >= score.flat[order[0]] - margin]
         return [Start(int(o) // 2, bool(o % 2), int(begin.flat[o]), path, float(text.flat[o]),

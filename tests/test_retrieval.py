@@ -120,6 +120,8 @@ def test_a_control_picks_the_clip_that_already_meets_it(pipe_and_bank):
     route[n - 1, 0, [0, 2]] = True
     goal = np.zeros((n, 22, 3))
     goal[n - 1, 0] = [0.0, 0.9, 1.5]
+    back = bank.backwardness()
+    assert back.shape == (len(bank),) and ((back >= 0) & (back <= 1)).all()
     walk = bank.starts(pooled, n, goal, route)[0]
     assert walk.path is not None and "pace_cost" in walk.fit
     joints, how = bank.window(walk, n, np.random.default_rng(0))
