@@ -316,17 +316,18 @@ class RetrievalBank:
         # The prompt chooses what kind of motion; the control, which of those: only clips close
         # to the best caption compete on fit (measured: a free-for-all put a dance under
         # "walking" and a walk under "waving" when the control's fit outweighed the words).
-        # A route none of the prompt's clips can walk (a violinist on a circle) is walked by the
-        # best walker of any caption: a glide is no way to follow a path.
         shortlist = text >= text.max() - TEXT_SHORTLIST_MARGIN
-        if path is None and not fit[shortlist].min() <= MAX_FIT_M:
-            # no clip of the prompt's kind is near the keyframes: the fit would only pick the least
-            # bad of poor starts (measured: the chair preset's legs then grazed the chair by 3 cm)
-            return self.starts(text_emb, length, k=k, margin=margin)
-        walkable = path is None or fit[shortlist].min() <= MAX_PACE_COST
-        if walkable and np.isfinite(fit[shortlist]).any():
+        if path is None:
+            if not fit[shortlist].min() <= MAX_FIT_M:
+                # no clip of the prompt's kind is near the keyframes: the fit would only pick the
+                # least bad of poor starts (measured: the chair preset's legs grazed the chair by 3 cm)
+                return self.starts(text_emb, length, k=k, margin=margin)
             score = np.where(shortlist, score, -np.inf)
-        elif path is not None:   # any caption walks the route: forwards, unless the prompt said otherwise
+        elif fit[shortlist].min() <= MAX_PACE_COST:
+            score = np.where(shortlist, score, -np.inf)
+        else:
+            # a route none of the prompt's clips can walk (a violinist on a circle) is walked by
+            # the best forward walker of any caption: a glide is no way to follow a path
             score = score - self.backwardness()[:, None] / PATH_PACE_SCALE
         order = np.argsort(-score, axis=None)[:k]
         order = order[score.flat[order] >= score.flat[order[0]] - margin]
