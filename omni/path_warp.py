@@ -3,10 +3,13 @@ sketched trajectory.
 
 A pelvis path dragged through the model by spatial guidance alone comes out as a body that
 glides along it without stepping (measured: pelvis circle, feet as fast as the pelvis, skating
-0.95). Starting the sampler instead from a real walk laid onto the path keeps the walk's steps:
-the clip is played back at the path's speed (time-warped by arc length, the playback rate
+0.95). Starting the sampler instead from a real walk laid onto the path gives it the walk's
+steps: the clip is played back at the path's speed (time-warped by arc length, the playback rate
 limited to ``RATE_LIMITS`` so a step still looks like a step), its pelvis is put on the path and
 the body turned with the path's direction, and the denoiser then makes it new under the prompt.
+How long the steps survive is the model's: the whole 196 frames under a walking prompt, about
+60–90 frames on the official violin circle, after which today's model glides again (rendered
+and measured; docs/RESULTS.md, control quality).
 
 Frame 0 stays at the origin facing +z, as every motion of the 263-d representation does: the
 turn onto the path's direction is eased in over ``TURN_IN_FRAMES``.
