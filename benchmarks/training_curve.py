@@ -3,6 +3,9 @@
     python benchmarks/training_curve.py --checkpoints omni/weights/default,runs/v2_history/step_* \
         --data data/omni_mocap --out docs/results/training_curve.json --png docs/results/training_curve.png
 
+``--append`` keeps the rows already in ``--out`` and measures only the checkpoints not in it (a
+long run's new snapshots; the earlier ones may be gone from disk).
+
 For each checkpoint (its ``meta.trained_steps`` is the x axis): the x0 MSE of denoising real
 validation clips at fixed noise levels t ∈ {100, 300, 500, 700, 900} (same clips, noise and
 hints for every checkpoint; the high-noise end is the regime that lays out a motion), and, from
@@ -81,10 +84,18 @@ def main() -> None:
     ap.add_argument("--png", type=Path, default=None)
     ap.add_argument("--base-steps", type=int, default=0,
                     help="steps of the model a fine-tuned checkpoint (meta.init_from) started from")
+    ap.add_argument("--append", action="store_true",
+                    help="keep the rows already in --out (a checkpoint measured there is not measured again)")
     args = ap.parse_args()
     folders = [p for pattern in args.checkpoints.split(",") for p in sorted(glob.glob(pattern))]
     rows = []
+    if args.append and args.out.is_file():   # same clips, noise and prompts: earlier rows stay comparable
+        rows = [{**r, "x0_mse": {int(t): v for t, v in r["x0_mse"].items()}}
+                for r in json.loads(args.out.read_text())["rows"]]
+    measured = {r["checkpoint"] for r in rows}
     for folder in folders:
+        if folder in measured:
+            continue
         pipe = OmniControlPipeline.from_pretrained(folder)
         steps = int(pipe.meta.get("trained_steps", 0))
         if "init_from" in pipe.meta and "base_trained_steps" not in pipe.meta:  # a run's snapshot
