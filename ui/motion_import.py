@@ -33,6 +33,7 @@ from omni.export import write_glb, write_npy
 from omni.motion.skeleton import FPS, JOINT_NAMES, MAX_FRAMES
 from omni.motion_use import MotionUse
 from ui.errors import note_user_error, user_error
+from ui.api_stream import api_updates
 
 MAX_MOTION_BYTES: int = 16 * 2**20
 MOTION_TYPES: list[str] = [".bvh", ".gz", ".npy"]
@@ -422,16 +423,8 @@ def _wire_api(engine: Any) -> None:
             run = _start_run(engine, session, control, edit, prompt, seed, preset)
         except (ValueError, OSError) as e:
             raise user_error("api /use_motion", session, f"Cannot use the motion: {e}") from None
-        async for state in run.updates():
-            if state.phase in ("waiting", "running", "exporting"):
-                yield None, None, json.dumps({"status": state.phase, "step": state.step, "total": state.total})
-            elif state.phase == "done" and state.record is not None:
-                rec = state.record
-                yield rec.glb[0], rec.bvh[0], json.dumps({"status": "done", **rec.summary()})
-            elif state.phase == "cancelled":
-                raise user_error("api /use_motion", session, "generation cancelled")
-            else:
-                raise user_error("api /use_motion", session, f"Cannot generate: {state.error}")
+        async for out in api_updates(run, "api /use_motion", session):
+            yield out
 
     b_import.click(api_import, [a_file, a_map], [o_glb, o_report], api_name="import_motion")
     b_control.click(api_control, [a_file, a_use], o_text, api_name="motion_control")

@@ -16,7 +16,6 @@ seed, preset)`` streams status JSON, then (GLB, report JSON).
 from __future__ import annotations
 
 import html
-import json
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -29,6 +28,7 @@ from omni.motion.skeleton import FPS, JOINT_NAMES, MAX_FRAMES
 from omni.scene import MAX_SCENE_BYTES, SCENE_SUFFIXES, Scene
 from omni.scene_presets import SCENES_DIR, load_scene_presets
 from ui.errors import note_user_error, user_error
+from ui.api_stream import api_updates
 
 CONCURRENCY_ID = "omni-generate"          # the studio's one generation queue (ui.studio)
 EXAMPLES = ("room", "low_doorway", "stairs")
@@ -375,16 +375,8 @@ def _wire_api(engine: Any) -> None:
         except (ValueError, OSError) as e:
             text = str(e) if not scene else str(e).replace(str(scene), Path(str(scene)).name)
             raise user_error("api /scene_generate", session, f"Cannot generate: {text}") from None
-        async for state in run.updates():
-            if state.phase in ("waiting", "running", "exporting"):
-                yield None, json.dumps({"status": state.phase, "step": state.step, "total": state.total})
-            elif state.phase == "done" and state.record is not None:
-                rec = state.record
-                yield rec.glb[0], json.dumps({"status": "done", **rec.summary()})
-            elif state.phase == "cancelled":
-                raise user_error("api /scene_generate", session, "generation cancelled")
-            else:
-                raise user_error("api /scene_generate", session, f"Cannot generate: {state.error}")
+        async for out in api_updates(run, "api /scene_generate", session, with_bvh=False):
+            yield out
 
     b.click(api_scene_generate, [a_scene, a_example, a_prompt, a_control, a_length, a_seed, a_preset], [o_glb, o_json],
             api_name="scene_generate", concurrency_limit=engine.slots.size, concurrency_id=CONCURRENCY_ID)

@@ -32,6 +32,7 @@ from omni.scene import SCENE_SUFFIXES
 from ui.errors import note_user_error, user_error
 from ui.scene_card import EXAMPLES as SCENE_EXAMPLES
 from ui.scene_card import load_scene_file
+from ui.api_stream import api_updates
 
 CONCURRENCY_ID = "omni-generate"          # the studio's one generation queue (ui.studio)
 SEGMENT_COLUMNS = ["prompt", "seconds"]
@@ -529,16 +530,8 @@ def _wire_api(engine: Any) -> None:
             run = start_timeline_run(engine, session, tl, seed, preset)
         except ValueError as e:
             raise user_error("api /generate_long", session, f"Cannot generate: {e}") from None
-        async for state in run.updates():
-            if state.phase in ("waiting", "running", "exporting"):
-                yield None, None, json.dumps({"status": state.phase, "step": state.step, "total": state.total})
-            elif state.phase == "done" and state.record is not None:
-                rec = state.record
-                yield rec.glb[0], rec.bvh[0], json.dumps({"status": "done", **rec.summary()})
-            elif state.phase == "cancelled":
-                raise user_error("api /generate_long", session, "generation cancelled")
-            else:
-                raise user_error("api /generate_long", session, f"Cannot generate: {state.error}")
+        async for out in api_updates(run, "api /generate_long", session):
+            yield out
 
     b_gen.click(api_generate_long, [a_tl, a_seed, a_preset], [o_glb, o_bvh, o_json], api_name="generate_long",
                 concurrency_limit=engine.slots.size, concurrency_id=CONCURRENCY_ID)
