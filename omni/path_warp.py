@@ -104,7 +104,7 @@ def warp_onto_path(clip: np.ndarray, start: int, path: np.ndarray, frames: int) 
         else:
             rate = 1.0
         u[t] = min(u[t - 1] + rate, len(clip) - 1)
-    pose = _sample(clip, u)                                               # (frames, 22, 3)
+    pose = sample_frames(clip, u)                                               # (frames, 22, 3)
     # Heading change that turns the clip's direction of travel onto the path's.
     clip_dir = _direction(_lowpass(pose[:, 0, [0, 2]]))
     path_dir = _direction(_lowpass(path))
@@ -136,7 +136,7 @@ def _canonical(joints: np.ndarray, start: int) -> np.ndarray:
     return rotate_yaw(out, -facing_yaw(joints[start]))
 
 
-def _sample(clip: np.ndarray, u: np.ndarray) -> np.ndarray:
+def sample_frames(clip: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Linear interpolation of ``clip`` ``(Tc, ...)`` at fractional frames ``u`` ``(N,)``."""
     lo = np.floor(u).astype(int)
     hi = np.minimum(lo + 1, len(clip) - 1)

@@ -71,6 +71,13 @@ class Start:
     fit: dict[str, float]
 
 
+def stretch(joints: np.ndarray, frames: int) -> np.ndarray:
+    """``joints`` ``(T, ...)`` time-stretched to ``frames`` frames (linear interpolation)."""
+    from omni.path_warp import sample_frames
+
+    return sample_frames(joints, np.linspace(0, len(joints) - 1, frames))
+
+
 class RetrievalBank:
     """Clips ``[sum T, 22, 3]`` (offsets per clip) + captions with their text embeddings."""
 
@@ -212,8 +219,8 @@ class RetrievalBank:
         best[pair[order][last]], idx[pair[order][last]] = scores[order][last], order[last]
         return best.reshape(-1, 2), idx.reshape(-1, 2)
 
-    def control_fit(self, target: np.ndarray, mask: np.ndarray, length: int, stride: int = 4
-                    ) -> tuple[np.ndarray, np.ndarray]:
+    def control_fit(self, target: np.ndarray, mask: np.ndarray, length: int, stride: int = 4,
+                    clips: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """How well each clip already meets a control, as the sampler would start from it.
 
         For every (clip, mirrored) pair and every ``length + 1``-frame window (start every
@@ -222,7 +229,7 @@ class RetrievalBank:
         the origin, facing +z at its first frame) and compared with ``target`` ``(T, 22, 3)``
         on the axes of ``mask`` ``(T, 22, 3)`` bool. Returns the RMS keyframe error in metres
         ``(clips, 2)`` of each pair's best window, and that window's start ``(clips, 2)``
-        (-1: stretched)."""
+        (-1: stretched); only the clip indices ``clips`` are measured when given (the rest inf)."""
         keyed = np.argwhere(mask[:length].any(-1))                 # (K, 2): frame, joint
         if len(keyed) == 0:
             raise ValueError("control_fit: the mask has no keyframe within the length")
@@ -230,8 +237,8 @@ class RetrievalBank:
         tgt, axes = target[f, j].astype(np.float64), mask[f, j].astype(np.float64)   # (K, 3)
         err = np.full((len(self), 2), np.inf)
         start = np.full((len(self), 2), -1, dtype=np.int64)
-        for c in range(len(self)):
-            base = self.joints(c).astype(np.float64)
+        for c in range(len(self)) if clips is None else clips:
+            base = self.joints(int(c)).astype(np.float64)
             for m, joints in enumerate((base, mirror_joints(base))):
                 if len(joints) >= length + 1:
                     starts = np.arange(0, len(joints) - length, stride)
@@ -239,10 +246,7 @@ class RetrievalBank:
                     keys = joints[starts[:, None] + f[None], j[None]]           # (W, K, 3)
                     first = joints[starts]                                       # (W, 22, 3)
                 else:
-                    src = np.linspace(0, len(joints) - 1, length + 1)
-                    lo = np.floor(src).astype(int)
-                    hi, w = np.minimum(lo + 1, len(joints) - 1), (src - lo)[:, None, None]
-                    window = (1 - w) * joints[lo] + w * joints[hi]
+                    window = stretch(joints, length + 1)
                     starts, floor = np.array([-1]), window[:, :, 1].min(keepdims=True).reshape(1)
                     keys, first = window[f, j][None], window[:1]
                 keys = keys.copy()
@@ -254,16 +258,18 @@ class RetrievalBank:
                 err[c, m], start[c, m] = rms[best], starts[best]
         return err, start
 
-    def pace_fit(self, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def pace_fit(self, path: np.ndarray, clips: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """How well each clip can walk a pelvis route ``path`` ``(P, 2)``
         (:func:`omni.path_warp.speed_mismatch`): cost ``(clips, 2)`` and best start ``(clips, 2)``
-        (a mirrored clip walks at the same pace)."""
+        (a mirrored clip walks at the same pace); only the clip indices ``clips`` are measured
+        when given (the rest inf)."""
         from omni.path_warp import speed_mismatch
 
-        fits = [speed_mismatch(self.pelvis[self.offsets[c]:self.offsets[c + 1]][:, [0, 2]], path)
-                for c in range(len(self))]
-        cost = np.repeat(np.array([f[0] for f in fits])[:, None], 2, 1)
-        return cost, np.repeat(np.array([f[1] for f in fits], dtype=np.int64)[:, None], 2, 1)
+        cost = np.full((len(self), 2), np.inf)
+        start = np.zeros((len(self), 2), dtype=np.int64)
+        for c in range(len(self)) if clips is None else clips:
+            cost[c], start[c] = speed_mismatch(self.pelvis[self.offsets[c]:self.offsets[c + 1]][:, [0, 2]], path)
+        return cost, start
 
     def backwardness(self) -> np.ndarray:
         """``(clips,)`` how far each clip travels other than the way it faces, over its moving
@@ -307,28 +313,29 @@ class RetrievalBank:
             return [Start(m.clip, m.mirror, None, None, m.score, m.caption, {})
                     for m in found if m.score >= found[0].score - margin]
         text, caption = self.text_scores(text_emb)
-        if path is not None:
-            fit, begin = self.pace_fit(path)
-            score, name = text - fit / PATH_PACE_SCALE, "pace_cost"
-        else:
-            fit, begin = self.control_fit(np.asarray(target), np.asarray(mask), length)
-            score, name = text - fit / CONTROL_FIT_SCALE, "fit_m"
         # The prompt chooses what kind of motion; the control, which of those: only clips close
         # to the best caption compete on fit (measured: a free-for-all put a dance under
         # "walking" and a walk under "waving" when the control's fit outweighed the words).
         shortlist = text >= text.max() - TEXT_SHORTLIST_MARGIN
+        listed = np.flatnonzero(shortlist.any(1))
         if path is None:
+            fit, begin = self.control_fit(np.asarray(target), np.asarray(mask), length, clips=listed)
             if not fit[shortlist].min() <= MAX_FIT_M:
                 # no clip of the prompt's kind is near the keyframes: the fit would only pick the
                 # least bad of poor starts (measured: the chair preset's legs grazed the chair by 3 cm)
                 return self.starts(text_emb, length, k=k, margin=margin)
-            score = np.where(shortlist, score, -np.inf)
-        elif fit[shortlist].min() <= MAX_PACE_COST:
-            score = np.where(shortlist, score, -np.inf)
+            score = np.where(shortlist, text - fit / CONTROL_FIT_SCALE, -np.inf)
+            name = "fit_m"
         else:
-            # a route none of the prompt's clips can walk (a violinist on a circle) is walked by
-            # the best forward walker of any caption: a glide is no way to follow a path
-            score = score - self.backwardness()[:, None] / PATH_PACE_SCALE
+            fit, begin = self.pace_fit(path, clips=listed)
+            name = "pace_cost"
+            if fit[shortlist].min() <= MAX_PACE_COST:
+                score = np.where(shortlist, text - fit / PATH_PACE_SCALE, -np.inf)
+            else:
+                # a route none of the prompt's clips can walk (a violinist on a circle) is walked
+                # by the best forward walker of any caption: a glide is no way to follow a path
+                fit, begin = self.pace_fit(path)
+                score = text - (fit + self.backwardness()[:, None]) / PATH_PACE_SCALE
         order = np.argsort(-score, axis=None)[:k]
         order = order[score.flat[order] >= score.flat[order[0]] - margin]
         return [Start(int(o) // 2, bool(o % 2), int(begin.flat[o]), path, float(text.flat[o]),
@@ -346,10 +353,7 @@ class RetrievalBank:
         if len(joints) >= length + 1:
             a = int(rng.integers(0, len(joints) - length)) if start.frame is None else start.frame
             return joints[a:a + length + 1], f"frames {a}..{a + length}"
-        src = np.linspace(0, len(joints) - 1, length + 1)   # stretch in time (linear interpolation)
-        lo = np.floor(src).astype(int)
-        hi, w = np.minimum(lo + 1, len(joints) - 1), (src - lo)[:, None, None]
-        return (1 - w) * joints[lo] + w * joints[hi], f"stretched {len(joints)} -> {length + 1} frames"
+        return stretch(joints, length + 1), f"stretched {len(joints)} -> {length + 1} frames"
 
     def query(self, text_emb: torch.Tensor, k: int = 8, min_length: int = 0, margin: float = 0.05) -> list[Match]:
         """The ``k`` best (clip, mirror) pairs for a pooled text embedding ``[D]``, best first.

@@ -7,7 +7,7 @@ import pytest
 
 from omni.motion import skeleton as sk
 from omni.motion.representation import facing_yaw
-from omni.path_warp import (MIN_PATH_M, RATE_LIMITS, TURN_IN_FRAMES, _sample, pelvis_path, speed_mismatch,
+from omni.path_warp import (MIN_PATH_M, RATE_LIMITS, TURN_IN_FRAMES, sample_frames, pelvis_path, speed_mismatch,
                             warp_onto_path)
 
 
@@ -80,7 +80,7 @@ def test_warp_keeps_its_rate_within_limits():
     # the pelvis is on the route, but the clip is never played faster than the limit: the body
     # pose relative to the pelvis at frame 60 is the clip's at frame 60 * RATE_LIMITS[1]
     rel_out = out[60] - out[60, 0]
-    rel_clip = _sample(clip, np.array([60 * RATE_LIMITS[1]]))[0]
+    rel_clip = sample_frames(clip, np.array([60 * RATE_LIMITS[1]]))[0]
     assert np.allclose(rel_out, rel_clip - rel_clip[0], atol=1e-6)
 
 
