@@ -52,14 +52,13 @@ from omni.guidance import GuidanceConfig, SpatialGuidance
 from omni.motion import skeleton as sk
 from omni.motion.normalization import FeatureNorm, HintNorm
 from omni.motion.representation import TARGET_OFFSETS, features_to_joints
-from omni.sampling import DEFAULT_INIT_STRENGTH, INITS, OVERRIDES, SAMPLING_PRESETS, SamplingConfig  # noqa: F401
+from omni.sampling import SAMPLING_PRESETS, SamplingConfig
 
 __all__ = ["OmniControlPipeline", "GenerationResult", "GenerationCancelled", "PRESETS", "default_norms"]
 
 # One typed SamplingConfig per preset (omni.sampling): steps, sampler, CFG, start, realism and the
 # guidance rule with only the fields it reads; generate()'s keyword overrides are applied to it.
 PRESETS: dict[str, SamplingConfig] = SAMPLING_PRESETS
-_OVERRIDES: dict[str, str | None] = OVERRIDES   # generate() override -> guidance field (None: not guidance)
 MAX_SAMPLES = 64
 RETRIEVAL_MARGIN = 0.05      # clips within this caption similarity of the best are equally good starts
 

@@ -210,7 +210,7 @@ class Generator:
         ``generate`` or one of its overrides, and the overrides must pass ``check_inputs``."""
         import inspect
 
-        from omni.pipeline import _OVERRIDES
+        from omni.sampling import OVERRIDES as _OVERRIDES
 
         params = inspect.signature(self.pipe.generate).parameters
         named = {k for k, p in params.items() if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)}
