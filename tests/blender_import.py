@@ -2,7 +2,8 @@
 import a studio download with Blender's own importers and write where every joint is.
 
 OUT gets JSON: for each file, what was imported (armatures, bone / object names, the action's
-frame range) and ``positions[file][frame][joint] = [x, y, z]`` in our frame (metres, y up),
+frame range, each armature's rest pose as ``rest_heads[bone] = [x, y, z]``) and
+``positions[file][frame][joint] = [x, y, z]`` in our frame (metres, y up),
 converted back from Blender's z-up world (Blender x, y, z = ours x, −z, y).
 Joints are looked up as pose bones of an armature first, then as objects named by the joint.
 For a skinned mesh, ``skin_centres[file][frame][group]`` is the mean of the deformed vertices
@@ -101,7 +102,9 @@ def skin_centres(frames, first=0):
 def summary():
     arms = [o for o in bpy.context.scene.objects if o.type == "ARMATURE"]
     ranges = [list(a.frame_range) for a in bpy.data.actions]
-    return {"armatures": [{"name": a.name, "bones": [b.name for b in a.data.bones]} for a in arms],
+    return {"armatures": [{"name": a.name, "bones": [b.name for b in a.data.bones],
+                           "rest_heads": {b.name: ours(a.matrix_world @ b.head_local) for b in a.data.bones}}
+                          for a in arms],
             "objects": len(bpy.context.scene.objects), "action_frame_ranges": ranges,
             "meshes_skinned": sum(1 for o in bpy.context.scene.objects
                                   if o.type == "MESH" and any(m.type == "ARMATURE" for m in o.modifiers))}

@@ -1,7 +1,7 @@
 """The studio's downloads in a real importer: Blender (3.x, apt) reads the GLB and the BVH of a run
 and puts every joint where the studio generated it (≤ 1 cm), frame by frame. The GLB is a rig:
 one armature of our 22 bones with a skinned body whose head and hands Blender's own skinning
-puts on the generated joints.
+puts on the generated joints. Both armatures rest in a T-pose.
 
 Skipped only when Blender is not installed (``apt-get install -y blender``; scripts/test.sh
 installs it when it can).
@@ -17,6 +17,7 @@ import pytest
 
 from conftest import ROOT
 from omni.motion.skeleton import JOINT_NAMES
+from tpose import assert_tpose
 
 BLENDER = shutil.which("blender")
 pytestmark = pytest.mark.skipif(BLENDER is None, reason="blender not installed: apt-get install -y blender")
@@ -66,6 +67,9 @@ def test_blender_imports_glb_and_bvh_where_the_joints_are(run_files, tmp_path) -
             err = np.linalg.norm(np.array(got) - joints[f, JOINT_NAMES.index(joint)])
             assert err < 0.01, f"skinned {joint} sphere at frame {f} is {err:.3f} m from the joint"
     for name, info in (("bvh", bvh_info), ("glb", glb_info)):
+        # Blender's armature stands in its rest pose as a T-pose facing +z (Blender -y), the pose
+        # retargeting add-ons bind to.
+        assert_tpose(info["armatures"][0]["rest_heads"], what=f"Blender's {name} armature rest pose")
         for f in frames:
             pos = info["positions"][str(f)]
             assert set(pos) == set(JOINT_NAMES), (name, f, sorted(set(JOINT_NAMES) - set(pos)))

@@ -10,7 +10,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from omni.io import BANDAI_MAP, CMU_MAP, detect_unit_scale, load_bvh_joints, read_bvh, resample, write_bvh
-from omni.motion.skeleton import FOOT_LEFT, FOOT_RIGHT, JOINT_INDEX, JOINT_NAMES
+from omni.motion.skeleton import FOOT_LEFT, FOOT_RIGHT, JOINT_INDEX, JOINT_NAMES, PARENTS
+from tpose import assert_tpose
 
 BANDAI_1 = "bandai/dataset-1/data/dataset-1_{}.bvh.gz"
 BANDAI_2 = "bandai/dataset-2/data/dataset-2_{}.bvh.gz"
@@ -197,6 +198,38 @@ def test_round_trip_non_rigid_motion_gets_position_channels(tmp_path: Path, refe
     data = np.load(reference_dir / "mdm/mdm_samples_throw_ball.npz")
     joints = data["motion"][0].transpose(2, 0, 1)[: int(data["lengths"][0])]  # generated: bones stretch
     b = read_bvh(write_bvh(tmp_path / "gen.bvh", joints))
+    assert np.abs(_smpl(b, b.forward_kinematics()) - joints).max() < 1e-3
+
+
+def _take(source: str, reference_dir: Path, mocap_dir: Path) -> np.ndarray:
+    """(T, 22, 3) joints: a HumanML3D clip, a retargeted CMU take, or a generated (non-rigid) motion."""
+    if source == "humanml3d":
+        return np.load(reference_dir / "humanml3d/new_joints_012314.npy")
+    if source == "cmu":
+        return load_bvh_joints(mocap_dir / CMU.format("02_01"))
+    data = np.load(reference_dir / "mdm/mdm_samples_throw_ball.npz")
+    return data["motion"][0].transpose(2, 0, 1)[: int(data["lengths"][0])]
+
+
+@pytest.mark.parametrize("source", ["humanml3d", "cmu", "generated"])
+def test_rest_pose_is_a_tpose_with_the_takes_bone_lengths(tmp_path: Path, reference_dir: Path,
+                                                          mocap_dir: Path, source: str) -> None:
+    """The BVH's rest pose (all channels zero) is the bind pose retargeting tools expect: arms out
+    along ±x, legs straight down, spine to head up, feet forward (+z), hips across x."""
+    joints = _take(source, reference_dir, mocap_dir).astype(np.float64)
+    b = read_bvh(write_bvh(tmp_path / "t.bvh", joints))
+    rest = b.rest_pose()
+    assert_tpose({n: rest[b.joint_names.index(n)] for n in JOINT_NAMES}, what=f"{source} BVH rest pose")
+    # The bones are the take's own: each rest bone is its mean length over the take.
+    lengths = np.linalg.norm(joints[:, 1:] - joints[:, list(PARENTS[1:])], axis=-1).mean(0)
+    rest_lengths = np.linalg.norm(b.offsets[[b.joint_names.index(n) for n in JOINT_NAMES[1:]]], axis=-1)
+    np.testing.assert_allclose(rest_lengths, lengths, atol=1e-3)
+    # The leaves' End Sites carry on along their bones: hands out, head up, toes forward.
+    ends = {b.joint_names[b.parents[e]]: b.offsets[e] / np.linalg.norm(b.offsets[e])
+            for e in np.flatnonzero(b.is_end_site)}
+    np.testing.assert_allclose([ends["left_wrist"], ends["right_wrist"], ends["head"], ends["left_foot"]],
+                               [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, 0, 1]], atol=1e-9)
+    # ... and the file still reproduces the take.
     assert np.abs(_smpl(b, b.forward_kinematics()) - joints).max() < 1e-3
 
 

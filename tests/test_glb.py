@@ -14,6 +14,7 @@ import pytest
 from conftest import ROOT
 from omni.export import write_glb, write_npy
 from omni.motion.skeleton import JOINT_NAMES, PARENTS
+from tpose import assert_tpose
 
 VALIDATOR = ROOT / ".cache" / "node" / "node_modules" / "gltf-validator"
 NODE = shutil.which("node")
@@ -182,6 +183,29 @@ def test_nearly_rigid_bones_get_rotations_only_within_7mm(tmp_path: Path) -> Non
     assert [names[c.target.node] for c in anim.channels if c.target.path == "translation"] == ["pelvis"]
     err = np.linalg.norm(_joint_world(gl, 30)[:, :, :3, 3] - joints, axis=-1)
     assert 1e-4 < err.max() < 0.007
+
+
+def test_bind_pose_is_a_tpose(tmp_path: Path, reference_dir: Path) -> None:
+    """The rig's rest pose (node TRS) is the skin's bind pose and a T-pose facing +z, with the body
+    modelled around it: what retargeting tools expect to bind to."""
+    joints = np.load(reference_dir / "humanml3d/new_joints_012314.npy")
+    gl = pygltflib.GLTF2().load(str(write_glb(tmp_path / "t.glb", joints)))
+    idx = {n.name: i for i, n in enumerate(gl.nodes)}
+    rest = np.zeros((22, 3))
+    for j, name in enumerate(JOINT_NAMES):
+        node = gl.nodes[idx[name]]
+        assert node.rotation in (None, [0.0, 0.0, 0.0, 1.0]) and node.scale in (None, [1.0, 1.0, 1.0])
+        rest[j] = np.array(node.translation) + (rest[PARENTS[j]] if j else 0.0)
+    assert_tpose(dict(zip(JOINT_NAMES, rest)), what="GLB rest pose")
+    ibm = _read(gl, gl.skins[0].inverseBindMatrices).reshape(22, 4, 4).transpose(0, 2, 1)   # column-major
+    np.testing.assert_allclose(ibm[:, :3, :3], np.tile(np.eye(3), (22, 1, 1)), atol=1e-7)
+    np.testing.assert_allclose(-ibm[:, :3, 3], rest, atol=1e-6)
+    # The skinned body spans the outstretched arms: its x extent ends at the hand spheres.
+    body = gl.meshes[gl.nodes[idx["body"]].mesh]
+    lo = min(gl.accessors[p.attributes.POSITION].min[0] for p in body.primitives)
+    hi = max(gl.accessors[p.attributes.POSITION].max[0] for p in body.primitives)
+    wrist = rest[JOINT_NAMES.index("left_wrist"), 0]
+    assert wrist > 0.6 and hi == pytest.approx(wrist + 0.045, abs=0.01) and lo == pytest.approx(-hi, abs=0.03)
 
 
 def test_collinear_branching_pose_still_exports(tmp_path: Path) -> None:

@@ -6,7 +6,8 @@ Scene layout (all names are stable, tests and the studio rely on them):
   - one joint node per joint, named by ``skeleton.JOINT_NAMES``, nested following
     ``skeleton.PARENTS`` (the pelvis under ``OmniControl``). Their rest pose (every rotation
     identity) is the rig's bind pose: the rest skeleton of :func:`omni.io.bvh_writer.solve_pose`
-    (the BVH export's, so both files carry the same bones) standing on y = 0. The animation
+    (the BVH export's, so both files carry the same bones): a T-pose facing +z
+    (``skeleton.TPOSE_DIRECTIONS``) with the take's mean bone lengths, standing on y = 0. The animation
     gives every joint a *rotation* channel and the pelvis a *translation* channel; a joint whose
     bone length is not constant over the take (generated motions are not perfectly rigid) also
     gets a translation channel (bones within 1 mm of rigid do not: at most 7 mm off at a wrist), so

@@ -2,7 +2,9 @@
 
 ``write_bvh`` names the joints ``skeleton.JOINT_NAMES`` (metres, y up), solves one rotation per
 joint (inverse kinematics on the 22-joint tree) and adds position channels only where a bone is
-not rigid, so reading the file back gives the joints to < 1 mm (tests/test_bvh.py).
+not rigid, so reading the file back gives the joints to < 1 mm (tests/test_bvh.py). The rest
+pose (every rotation zero) is a T-pose facing +z (``skeleton.TPOSE_DIRECTIONS``) with the take's
+own mean bone lengths, the bind pose retargeting tools expect; the GLB rig shares it.
 """
 from __future__ import annotations
 
@@ -23,15 +25,15 @@ def write_bvh(path: str | os.PathLike, joints: np.ndarray, fps: float = 20) -> P
     """Write a 22-joint motion as a BVH file (metres, y up) that Blender imports.
 
     Joint names come from ``skeleton.JOINT_NAMES``. Offsets: each bone's mean length along its
-    rest direction ``skeleton.RAW_OFFSETS``; the children of the two branching joints (pelvis:
-    hips + spine1, spine3: neck + collars) get offsets from their actual configuration in the
-    branching joint's frame (y along the spine child, x across left -> right child), so that one
-    rotation per joint reproduces all of its children. The root has 6 channels, the other
-    joints 3 (``Zrotation Xrotation Yrotation``); a joint whose bone is not rigid (its length
-    changes over the take, or a branching triplet deforms, by more than 0.05 mm) also gets
-    position channels so the round trip stays exact. Leaves end with an End Site. The file is
-    written to a temporary file and renamed, so a failure never leaves a half-written file;
-    a ``.gz`` suffix writes gzip.
+    T-pose direction ``skeleton.TPOSE_DIRECTIONS``; the children of the two branching joints
+    (pelvis: hips + spine1, spine3: neck + collars) get offsets from their actual configuration in
+    the branching joint's frame (y along the spine child, x across left -> right child), so that
+    one rotation per joint reproduces all of its children and the spine and neck stand upright.
+    The root has 6 channels, the other joints 3 (``Zrotation Xrotation Yrotation``); a joint
+    whose bone is not rigid (its length changes over the take, or a branching triplet deforms,
+    by more than 0.05 mm) also gets position channels so the round trip stays exact. Leaves end
+    with an End Site. The file is written to a temporary file and renamed, so a failure never
+    leaves a half-written file; a ``.gz`` suffix writes gzip.
 
     Args:
         path: output file.
@@ -78,7 +80,8 @@ class PoseSolve:
     ``pos[c] = pos[parent] + world_rot[parent] @ local_t[c]`` (``local_t[:, 0]`` is the root's
     world position). ``local_t[:, c] == offsets[c]`` for a rigid bone; ``needs_pos[c]`` marks the
     bones where it is not (their translation must be animated too). The rest pose (all
-    rotations identity) places joint ``c`` at the sum of ``offsets`` along its chain.
+    rotations identity) places joint ``c`` at the sum of ``offsets`` along its chain: a T-pose
+    facing +z (``skeleton.TPOSE_DIRECTIONS``).
 
     Shapes: offsets (22, 3) m, local_rot (22, T, 3, 3), local_t (T, 22, 3) m, needs_pos (22,)
     bool (always true for the root), end_sites (22, 3) m (zero for non-leaves).
@@ -130,19 +133,20 @@ def solve_pose(joints: np.ndarray) -> PoseSolve:
         )
     world = np.zeros((sk.NUM_JOINTS, n, 3, 3))
     local = np.zeros((sk.NUM_JOINTS, n, 3, 3))
-    offsets = sk.RAW_OFFSETS * lengths.mean(0)[:, None]
+    rest_dirs = sk.TPOSE_DIRECTIONS  # the rest (bind) pose every rotation is measured from
+    offsets = rest_dirs * lengths.mean(0)[:, None]
     offsets[0] = 0.0
     for j in range(sk.NUM_JOINTS):  # parents precede children in JOINT_NAMES order
         kids = children[j]
         parent_rot = world[parents[j]] if j > 0 else np.broadcast_to(np.eye(3), (n, 3, 3))
         if len(kids) >= 2:
-            world[j] = _branch_frame(bones, kids, sk.RAW_OFFSETS)
+            world[j] = _branch_frame(bones, kids, rest_dirs)
             # The children's configuration in this frame, averaged: exact for a rigid triplet.
             for c in kids:
                 offsets[c] = np.einsum("tba,tb->ta", world[j], bones[:, c]).mean(0)
         elif len(kids) == 1:
             c = kids[0]
-            rest = np.broadcast_to(sk.RAW_OFFSETS[c], (n, 3))
+            rest = np.broadcast_to(rest_dirs[c], (n, 3))
             target = np.einsum("tba,tb->ta", parent_rot, bones[:, c])
             swing = quat_to_matrix_np(qbetween_np(rest, target / lengths[:, c, None]))
             world[j] = parent_rot @ swing
@@ -161,7 +165,7 @@ def solve_pose(joints: np.ndarray) -> PoseSolve:
     for j in range(sk.NUM_JOINTS):
         if not children[j]:
             # The tip of a leaf bone: half its length further along its rest direction.
-            end_sites[j] = sk.RAW_OFFSETS[j] * 0.5 * lengths[:, j].mean()
+            end_sites[j] = rest_dirs[j] * 0.5 * lengths[:, j].mean()
     return PoseSolve(offsets, local, local_t, needs_pos, end_sites)
 
 

@@ -49,6 +49,25 @@ RAW_OFFSETS: np.ndarray = np.array(
 )
 """Unit direction of each joint's bone in the rest pose (t2m_raw_offsets)."""
 
+
+def _tpose_directions() -> np.ndarray:
+    out = RAW_OFFSETS.copy()
+    for side, x in (("left", 1.0), ("right", -1.0)):
+        for part in ("collar", "shoulder", "elbow", "wrist"):
+            out[JOINT_INDEX[f"{side}_{part}"]] = [x, 0.0, 0.0]
+    out[JOINT_INDEX["head"]] = [0.0, 1.0, 0.0]
+    out.setflags(write=False)
+    return out
+
+
+TPOSE_DIRECTIONS: np.ndarray = _tpose_directions()
+"""Unit direction of each joint's bone in the exported rigs' rest (bind) pose: a T-pose facing +z
+(the person's left is +x, y up): arms out along ±x, legs straight down, spine, neck and head up,
+feet forward. ``RAW_OFFSETS`` (arms hanging down, head forward) stays HumanML3D's, which the
+feature representation needs; the BVH / GLB exporters (``omni.io.bvh_writer.solve_pose``) use this.
+The collars and hips branch off the spine at their measured angle, so their entries only say
+which side they are on."""
+
 FACE_JOINTS: tuple[int, int, int, int] = (2, 1, 17, 16)
 """r_hip, l_hip, r_shoulder, l_shoulder: the joints that define the facing direction."""
 
