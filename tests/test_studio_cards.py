@@ -97,6 +97,41 @@ def test_generate_long_endpoint(client):  # noqa: F811
                        0, "fast", api_name="/generate_long")
 
 
+def test_generate_long_endpoint_in_a_scene(client, tmp_path):  # noqa: F811
+    """/generate_long takes a scene: an example name or an uploaded mesh, validated as /scene_generate's."""
+    import trimesh
+    from gradio_client import handle_file
+
+    tl = {"segments": [{"prompt": "a person walks", "seconds": 2}, {"prompt": "a person waves", "seconds": 2}],
+          "constraints": [{"type": "no_penetration", "joints": "all", "radius": 0.02}]}
+    glb, bvh, report = client.predict(json.dumps(tl), 0, "fast", None, "room", api_name="/generate_long")
+    rep = json.loads(report)
+    assert rep["status"] == "done" and rep["length_frames"] == 80 and rep["settings"]["scene"] == "room"
+    assert {"frames_penetrating", "max_depth_m"} <= set(rep["settings"]["penetration"])
+    assert rep["settings"]["constraint_report"][0][0]["type"] == "no_penetration"
+    assert {"scene_chair_seat", "scene_walls", "pelvis"} <= {n.name for n in pygltflib.GLTF2().load(glb).nodes}
+    # an uploaded mesh: a 1 m box standing 3 m ahead, its one part merged into the GLB
+    box = trimesh.creation.box((1.0, 1.0, 1.0))
+    box.apply_translation((0.0, 0.5, 3.0))
+    mesh = tmp_path / "crate.obj"
+    box.export(mesh)
+    glb, _, report = client.predict(json.dumps(tl), 0, "fast", handle_file(str(mesh)), "", api_name="/generate_long")
+    assert json.loads(report)["settings"]["scene"] == "crate"
+    assert any(n.name.startswith("scene_") for n in pygltflib.GLTF2().load(glb).nodes)
+    bad = tmp_path / "notes.obj"
+    bad.write_text("not a mesh at all")
+    for scene, example, match in [(handle_file(str(bad)), "", "notes.obj: contains no triangle mesh"),
+                                  (None, "castle", "example: 'castle' is not one of room, low_doorway, stairs"),
+                                  (handle_file(str(mesh)), "room", "not both"),
+                                  (None, "", "no_penetration needs a scene")]:
+        with pytest.raises(Exception, match=match):
+            client.predict(json.dumps(tl), 0, "fast", scene, example, api_name="/generate_long")
+    # the server keeps serving: the old three-argument call runs on an empty floor
+    plain = {"segments": tl["segments"]}
+    rep = json.loads(client.predict(json.dumps(plain), 0, "fast", api_name="/generate_long")[2])
+    assert rep["status"] == "done" and "scene" not in rep["settings"]
+
+
 def test_scene_generate_endpoint(client, tmp_path):  # noqa: F811
     control = {"joints": {"pelvis": [[40, 1.0, 0.58, 1.2]]},
                "constraints": [{"type": "no_penetration", "joints": "all", "radius": 0.02}]}

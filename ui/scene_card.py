@@ -60,6 +60,32 @@ def load_scene_file(path: Any, name: str | None = None) -> Scene:
     return _CACHE[key]
 
 
+def api_scene(upload: Any, example: Any, required: bool = True) -> Scene | None:
+    """The scene an API call names: an ``example`` (one of :data:`EXAMPLES`) or an ``upload``ed
+    mesh (size-checked before it is read), not both; None when neither is given and ``required``
+    is False. ValueError naming the field; an upload's server path is replaced by its file name."""
+    example = "" if example is None else example
+    if not isinstance(example, str):
+        raise ValueError(f"example: expected a scene name, got {type(example).__name__}")
+    if example and upload:
+        raise ValueError("scene / example: give an example scene or a scene file, not both")
+    if example:
+        if example not in EXAMPLES:
+            raise ValueError(f"example: {example[:80]!r} is not one of {', '.join(EXAMPLES)}")
+        return load_scene_file(example)
+    if not upload:
+        if required:
+            load_scene_file(None)        # raises: choose an example or upload a mesh
+        return None
+    path = Path(str(upload))
+    try:
+        if path.stat().st_size > MAX_SCENE_BYTES:
+            raise ValueError(f"scene {path.name}: more than the {MAX_SCENE_BYTES // 2**20} MB limit")
+        return load_scene_file(upload, path.name)
+    except (ValueError, OSError) as e:
+        raise ValueError(str(e).replace(str(upload), path.name)) from None
+
+
 class ScenePipeline:
     """The studio's pipeline generating in ``scene``: its ``no_penetration`` constraints measure
     against it and the result carries it (merged into the GLB by ``ui.runner.export_result``)."""
@@ -363,14 +389,7 @@ def _wire_api(engine: Any) -> None:
         constraints (no_penetration for the scene). Streams status JSON, then (GLB with the scene, report JSON)."""
         session = session_of(request)
         try:
-            if example:
-                if example not in EXAMPLES:
-                    raise ValueError(f"example: {example!r} is not one of {', '.join(EXAMPLES)}")
-                loaded = load_scene_file(example)
-            else:
-                if scene and Path(str(scene)).stat().st_size > MAX_SCENE_BYTES:
-                    raise ValueError(f"scene: more than the {MAX_SCENE_BYTES // 2**20} MB limit")
-                loaded = load_scene_file(scene, Path(str(scene)).name if scene else None)
+            loaded = api_scene(scene, example)
             run = start_scene_run(engine, session, loaded, prompt, control or None, length_seconds, seed, preset)
         except (ValueError, OSError) as e:
             text = str(e) if not scene else str(e).replace(str(scene), Path(str(scene)).name)

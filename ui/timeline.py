@@ -11,8 +11,11 @@ result's GLB and ``no_penetration`` constraints in the JSON use it (**Keep the b
 scene** adds one for every joint). The run streams its progress over every window and shows the
 motion, its seams, the segments' probes and the constraints' report.
 
-API (``gradio_client``): ``/generate_long(timeline JSON, seed, preset)`` streams status JSON, then
-(GLB, BVH, report JSON); ``/validate_timeline(timeline JSON)`` → ``{"ok", "errors", "seconds"}``.
+API (``gradio_client``): ``/generate_long(timeline JSON, seed, preset, scene file, example name)``
+streams status JSON, then (GLB, BVH, report JSON); the scene (optional: an uploaded mesh or one of
+room / low_doorway / stairs, validated as ``/scene_generate``'s) is merged into the GLB, its
+``no_penetration`` constraints use it and the report holds its penetration;
+``/validate_timeline(timeline JSON)`` → ``{"ok", "errors", "seconds"}``.
 """
 from __future__ import annotations
 
@@ -31,7 +34,7 @@ from omni.motion.skeleton import FPS
 from omni.scene import SCENE_SUFFIXES
 from ui.errors import note_user_error, user_error
 from ui.scene_card import EXAMPLES as SCENE_EXAMPLES
-from ui.scene_card import load_scene_file
+from ui.scene_card import api_scene, load_scene_file
 from ui.api_stream import api_updates
 
 CONCURRENCY_ID = "omni-generate"          # the studio's one generation queue (ui.studio)
@@ -79,6 +82,10 @@ class TimelinePipeline:
         result.settings["seams"] = result.seams
         result.settings["probes"] = result.probes
         result.settings["constraint_report"] = result.constraint_report
+        if self.scene is not None:
+            from omni.commands.generate_scene import scene_penetration
+
+            result.settings["penetration"] = scene_penetration(self.scene, result.joints[0])
         result.scene = self.scene     # shown in the GLB (ui.runner.export_result)
         return result
 
@@ -519,21 +526,27 @@ def _wire_api(engine: Any) -> None:
         a_tl = gr.Textbox(label="timeline")
         a_seed = gr.Number(label="seed", value=0, precision=0)
         a_preset = gr.Textbox(label="preset", value="fast")
+        a_scene = gr.File(label="scene", type="filepath")
+        a_example = gr.Textbox(label="example", value="")
         o_glb, o_bvh, o_json = gr.File(label="glb"), gr.File(label="bvh"), gr.Textbox(label="report")
         b_gen = gr.Button("generate_long")
 
-    async def api_generate_long(timeline: str, seed: int, preset: str, request: gr.Request = None):
-        """Generate a timeline (JSON, see omni.long_motion): streams status JSON, then (GLB, BVH, report JSON)."""
+    async def api_generate_long(timeline: str, seed: int, preset: str, scene: str | None = None, example: str = "",
+                                request: gr.Request = None):
+        """Generate a timeline (JSON, see omni.long_motion), optionally in a scene (an uploaded mesh, or an example:
+        room / low_doorway / stairs): streams status JSON, then (GLB with the scene, BVH, report JSON)."""
         session = session_of(request)
         try:
             tl = parse_timeline_text(timeline)
-            run = start_timeline_run(engine, session, tl, seed, preset)
-        except ValueError as e:
-            raise user_error("api /generate_long", session, f"Cannot generate: {e}") from None
+            run = start_timeline_run(engine, session, tl, seed, preset, api_scene(scene, example, required=False))
+        except (ValueError, OSError) as e:
+            text = str(e) if not scene else str(e).replace(str(scene), Path(str(scene)).name)
+            raise user_error("api /generate_long", session, f"Cannot generate: {text}") from None
         async for out in api_updates(run, "api /generate_long", session):
             yield out
 
-    b_gen.click(api_generate_long, [a_tl, a_seed, a_preset], [o_glb, o_bvh, o_json], api_name="generate_long",
+    b_gen.click(api_generate_long, [a_tl, a_seed, a_preset, a_scene, a_example], [o_glb, o_bvh, o_json],
+                api_name="generate_long",
                 concurrency_limit=engine.slots.size, concurrency_id=CONCURRENCY_ID)
 
     def api_validate_timeline(timeline: str) -> str:
