@@ -7,14 +7,15 @@ import threading
 import time
 from pathlib import Path
 
+import imageio_ffmpeg
 import numpy as np
 import pytest
 
 from test_app import tiny_pipeline
-from ui.lifecycle import (CANCELLED, DONE, FAILED, RUNNING, WAITING, ComputeSlots, Engine, LockedTextEncoder, Run,
-                          SessionBusy, SessionRuns)
+from ui.lifecycle import (CANCELLED, DONE, EXPORTING, FAILED, RUNNING, WAITING, ComputeSlots, Engine,
+                          LockedTextEncoder, Run, SessionBusy, SessionRuns)
 from ui.outputs import OutputStore
-from ui.runner import RunRequest, make_request
+from ui.runner import RunRequest, make_request, run_videos
 
 CONTROL = '{"joints": {"pelvis": [[3, 0.2, 0.9, 0.3], [20, 0.0, 0.9, 1.0]]}}'
 
@@ -73,6 +74,51 @@ def test_cancel_while_waiting_for_a_slot(tmp_path: Path) -> None:
     assert b.wait_stopped(timeout=1.0) and b.state.phase == CANCELLED and b.computing_at is None
     a.cancel()
     assert a.wait_stopped(timeout=2.0) and slots.busy == 0
+
+
+def video_request() -> RunRequest:
+    """A quick generation with a long video: 6 s (120 frames, a couple of seconds to draw and encode)."""
+    return make_request("a person walks", CONTROL, 6.0, 0, "fast", knobs={"steps": 2})
+
+
+def test_the_slot_is_free_while_the_videos_render(tmp_path: Path) -> None:
+    """A run gives its compute slot back once its motion files are written: the next run computes
+    while the first one's MP4 / GIF are still being written, and the first run's folder appears
+    (and the run reports done) only with its videos."""
+    slots, store, pipe = ComputeSlots(1), OutputStore(tmp_path), tiny_pipeline()
+    a = Run(pipe, video_request(), slots, store).start()
+    wait_for(lambda: a.computing_at is not None, what="A's slot")
+    b = Run(pipe, make_request("a person waves", None, 1.2, 1, "fast", knobs={"steps": 2}), slots, store).start()
+    wait_for(lambda: b.computing_at is not None, timeout=60.0, what="B's slot")
+    # B has the one slot while A is still exporting: A's motion files are staged, its last video is not.
+    assert a.compute_ended_at is not None and not a.stopped.is_set() and a.state.phase == EXPORTING
+    (staging,) = tmp_path.iterdir()
+    assert staging.name.startswith(".staging-")                    # not published without its videos
+    assert (staging / "motion_1.glb").is_file() and (staging / "motion_1.bvh").is_file()
+    assert not (staging / "motion_1.gif").exists()
+    assert a.wait_stopped(timeout=60.0) and b.wait_stopped(timeout=60.0)
+    assert a.state.phase == DONE and b.state.phase == DONE
+    assert a.compute_ended_at <= b.computing_at < a.stopped_at      # B computed while A rendered
+    assert slots.peak == 1 and slots.busy == 0
+    rec = a.state.record
+    mp4, gif = run_videos(store, rec.run_id, 1)
+    assert [mp4, gif] == rec.mp4 + rec.gif and imageio_ffmpeg.count_frames_and_secs(mp4)[0] == 120
+    assert not list(tmp_path.glob(".staging-*")) and not list(Path(rec.npy).parent.glob("*.tmp"))
+
+
+def test_cancel_while_the_videos_render(tmp_path: Path) -> None:
+    """Cancelling while the videos render (the slot is already free) stops within a second and
+    keeps nothing of the run."""
+    slots, store = ComputeSlots(1), OutputStore(tmp_path)
+    run = Run(tiny_pipeline(), video_request(), slots, store).start()
+    wait_for(lambda: run.compute_ended_at is not None, timeout=60.0, what="the videos to start")
+    time.sleep(0.2)                                                 # in the middle of drawing frames
+    t0 = time.monotonic()
+    run.cancel()
+    assert run.wait_stopped(timeout=5.0)
+    assert run.stopped_at - t0 < 1.0, f"the render ran {run.stopped_at - t0:.2f} s after cancel"
+    assert run.state.phase == CANCELLED and slots.busy == 0
+    assert not any(tmp_path.iterdir())                              # a cancelled run writes nothing
 
 
 def test_a_failing_run_does_not_affect_another(tmp_path: Path) -> None:

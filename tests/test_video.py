@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from omni.export.video import TRAIL_COLORS, render_frames, write_gif, write_mp4, write_videos
+from omni.export.video import TRAIL_COLORS, RenderCancelled, render_frames, write_gif, write_mp4, write_videos
 from test_glb import _motion, _targets
 
 
@@ -85,6 +85,24 @@ def test_bad_input_names_the_field(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="mp4 / gif"):
         write_videos(_motion(5))
     assert not list(tmp_path.iterdir())                           # nothing half-written
+
+
+@pytest.mark.parametrize("stop_after", [3, 40, 41])     # while drawing, before the MP4, before the GIF
+def test_should_stop_abandons_the_render_and_leaves_no_file(tmp_path: Path, stop_after: int) -> None:
+    asked = []
+
+    def should_stop() -> bool:
+        asked.append(1)
+        return len(asked) > stop_after
+
+    with pytest.raises(RenderCancelled):
+        write_videos(_motion(40), fps=20, mp4=tmp_path / "m.mp4", gif=tmp_path / "m.gif", should_stop=should_stop)
+    assert len(asked) == stop_after + 1 and not list(tmp_path.iterdir())
+    # Asked once per frame and once before each file: never stopping writes both.
+    stop_after = 10**9                                        # should_stop now never says stop
+    asked.clear()
+    write_videos(_motion(40), fps=20, mp4=tmp_path / "m.mp4", gif=tmp_path / "m.gif", should_stop=should_stop)
+    assert len(asked) == 42 and sorted(p.name for p in tmp_path.iterdir()) == ["m.gif", "m.mp4"]
 
 
 def test_cli_writes_videos_beside_glb_and_bvh_and_skips_them(tmp_path: Path) -> None:

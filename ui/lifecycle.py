@@ -6,17 +6,22 @@ The one design every run of the studio and the API follows::
     ---------------------------------------------       -----------------------------------------
     run = sessions.start(session, Run(...))   ------>    wait for a compute slot (gives up if cancelled)
     async for state in run.updates():      <-- latest --  pipeline.generate(progress=…, should_stop=token)
-        yield UI / API values                             export the files (atomic run folder)
+        yield UI / API values                             write GLB / BVH / NPY / JSON (staging run folder)
     finally: run.cancel()                                 release the slot — only after generate returned
+                                                          render MP4 / GIF into it, publish the folder
                                                           publish the final state (done / cancelled / error)
 
 * **Slots** (``ComputeSlots``, ``OMNI_CONCURRENCY`` of them) are taken and given back by the worker
   itself, around the computation. A run therefore holds its slot exactly as long as it computes:
   even when gradio has already dropped a cancelled handler (and freed its own queue slot), the
-  next run waits here until the previous computation has really stopped.
+  next run waits here until the previous computation has really stopped. The videos (seconds of
+  drawing and encoding per variation) are rendered after the slot is given back
+  (``export_result(motion_written=…)``), so they never hold up another user's generation; the run
+  is reported done, and its folder appears, only once they are written.
 * **Cancel** is one ``threading.Event`` per run (the token). The pipeline checks it before every
   network pass and every spatial-guidance iteration (``generate(should_stop=…)``), so every preset,
-  ``paper``'s 500-iteration steps included, stops within milliseconds of compute. The token is set
+  ``paper``'s 500-iteration steps included, stops within milliseconds of compute; the video render
+  checks it before every frame (the run is then cancelled and nothing is kept). The token is set
   by the Cancel button (``SessionRuns.cancel``), a closed tab (``demo.unload`` →
   ``SessionRuns.cancel_session``), gradio cancelling the event (``job.cancel()``, ``cancels=``:
   ``CancelledError`` inside ``updates``), the handler being closed (``GeneratorExit``) and errors.
@@ -40,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from omni.export.video import RenderCancelled
 from omni.pipeline import GenerationCancelled
 from ui.outputs import OutputStore
 from ui.runner import RunRecord, RunRequest, export_result
@@ -131,7 +137,7 @@ class Run:
         self._last_preview = 0.0
         self.created_at = time.monotonic()
         self.computing_at: float | None = None   # when it got its slot (monotonic)
-        self.compute_ended_at: float | None = None   # when generate + export ended (just before the slot is freed)
+        self.compute_ended_at: float | None = None   # when generate + the motion files ended (just before the slot is freed)
         self.stopped_at: float | None = None     # when the worker had finished (slot free, state final)
         self._thread = threading.Thread(target=self._work, name=f"omni-run-{self.id}", daemon=True)
 
@@ -197,12 +203,12 @@ class Run:
                 if self.token.is_set():
                     raise _Stop
                 self._publish(phase=EXPORTING)
-                record = export_result(result, self.request, self.store, time.perf_counter() - t0)
+                record = export_result(result, self.request, self.store, time.perf_counter() - t0,
+                                       motion_written=self._free_slot, should_stop=self.token.is_set)
             finally:
-                self.compute_ended_at = time.monotonic()   # taken before the slot is handed on
-                self.slots.release()
+                self._free_slot()          # at the latest (export_result frees it before the videos)
             self._publish(phase=DONE, record=record)
-        except (_Stop, GenerationCancelled):
+        except (_Stop, GenerationCancelled, RenderCancelled):
             self._publish(phase=CANCELLED)
         except Exception as err:  # noqa: BLE001 - a run's fault must never reach another run
             if self.token.is_set():
@@ -229,6 +235,12 @@ class Run:
                     fn(self)
                 except Exception:  # noqa: BLE001
                     log.exception("run %s: done callback failed", self.id)
+
+    def _free_slot(self) -> None:
+        """Hand the compute slot on, once (worker thread only)."""
+        if self.compute_ended_at is None:
+            self.compute_ended_at = time.monotonic()   # taken before the slot is handed on
+            self.slots.release()
 
     # ------------------------------------------------------------------ handler side
     async def updates(self, min_interval_s: float = 0.0) -> AsyncIterator[RunState]:

@@ -3,7 +3,9 @@
 No gradio here. ``make_request`` turns raw UI / API values into a validated ``RunRequest``
 (``ValueError`` naming the field otherwise); ``export_result`` writes a finished result into a run
 folder atomically (``ui.outputs.OutputStore``) and returns the ``RunRecord`` the UI shows and the
-history keeps. Running a request (threads, slots, cancel, streaming) is ``ui.lifecycle``.
+history keeps; it says when the motion files are written, so the caller can give its compute slot
+back before the videos render. Running a request (threads, slots, cancel, streaming) is
+``ui.lifecycle``.
 """
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ import json
 import math
 import re
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -170,11 +173,18 @@ def _public_settings(settings: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def export_result(result: Any, request: RunRequest, store: OutputStore, seconds: float) -> RunRecord:
-    """Write GLB + BVH + MP4 + GIF per variation, joints .npy, control JSON and metrics JSON as one run folder.
+def export_result(result: Any, request: RunRequest, store: OutputStore, seconds: float,
+                  motion_written: Callable[[], None] | None = None,
+                  should_stop: Callable[[], bool] | None = None) -> RunRecord:
+    """Write GLB + BVH per variation, joints .npy, control JSON and metrics JSON, then MP4 + GIF per
+    variation, as one run folder.
 
-    The folder appears complete or not at all (``OutputStore.new_run``); OSError (a full disk)
-    propagates after the partial folder is removed.
+    ``motion_written()`` is called in between, once every file but the videos is written: the
+    studio gives its compute slot back there (``ui.lifecycle.Run``), so the renders (seconds per
+    variation) never hold up another user's generation. ``should_stop()`` is asked before every
+    video frame: True abandons the run (``omni.export.video.RenderCancelled``). The videos render
+    into the staging folder too, so the folder appears complete, videos included, or not at all
+    (``OutputStore.new_run``); OSError (a full disk) propagates after the partial folder is removed.
     """
     joints = np.asarray(result.joints, dtype=np.float32)
     target = None if request.control is None else np.asarray(result.target)
@@ -188,8 +198,6 @@ def export_result(result: Any, request: RunRequest, store: OutputStore, seconds:
         for i in range(n):
             write_glb(staging / f"motion_{i + 1}.glb", joints[i], target, mask, fps=result.fps, scene=scene)
             write_bvh(staging / f"motion_{i + 1}.bvh", joints[i], fps=result.fps)
-            write_videos(joints[i], target, mask, fps=result.fps, mp4=staging / f"motion_{i + 1}.mp4",
-                         gif=staging / f"motion_{i + 1}.gif", title=request.prompt or None)
         write_npy(staging / "joints.npy", joints)
         control = {"joints": {}} if request.control is None else request.control
         (staging / "control.json").write_text(json.dumps({**control, "text": request.prompt}, indent=1))
@@ -202,6 +210,12 @@ def export_result(result: Any, request: RunRequest, store: OutputStore, seconds:
                            mp4=[str(final / f"motion_{i + 1}.mp4") for i in range(n)],
                            gif=[str(final / f"motion_{i + 1}.gif") for i in range(n)])
         (staging / "metrics.json").write_text(json.dumps(record.summary(), indent=1))
+        if motion_written is not None:
+            motion_written()
+        for i in range(n):
+            write_videos(joints[i], target, mask, fps=result.fps, mp4=staging / f"motion_{i + 1}.mp4",
+                         gif=staging / f"motion_{i + 1}.gif", title=request.prompt or None,
+                         should_stop=should_stop)
     return record
 
 

@@ -11,12 +11,13 @@ MP4: H.264 (yuv420p, playable in browsers and phones) through the ffmpeg binary 
 ``imageio-ffmpeg`` wheel ships, 768 x 432 (16:9, so a walk has room to travel); T frames at ``fps``
 last ``T / fps`` seconds. GIF: three quarters of that size, Pillow, one shared palette,
 ``1000 / fps`` ms per frame, looping. ``write_videos`` renders once for both; every file is
-written atomically.
+written atomically, and ``should_stop`` abandons a render between two frames (the studio renders
+outside its compute slot and still cancels at once: ``ui.runner.export_result``).
 """
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,6 +41,10 @@ _COLORS = {                   # RGB, the studio's dark theme and the GLB's mater
 }
 # Trails, one colour per controlled joint, apart from the body's three colours and the targets' green.
 TRAIL_COLORS = [(34, 211, 238), (244, 114, 182), (251, 146, 60), (190, 242, 100), (167, 139, 250), (241, 245, 249)]
+
+
+class RenderCancelled(RuntimeError):
+    """``write_videos(should_stop=...)`` asked to stop: nothing was written."""
 
 
 @dataclass(frozen=True)
@@ -232,22 +237,39 @@ def _encode_gif(path: Path, frames: list[np.ndarray], fps: float) -> None:
 
 def write_videos(joints: np.ndarray, target: np.ndarray | None = None, target_mask: np.ndarray | None = None,
                  fps: float = 20, mp4: str | os.PathLike | None = None, gif: str | os.PathLike | None = None,
-                 title: str | None = None, width: int = 768, height: int = 432) -> list[Path]:
+                 title: str | None = None, width: int = 768, height: int = 432,
+                 should_stop: Callable[[], bool] | None = None) -> list[Path]:
     """Render the motion once (:func:`render_frames`) and write it as an MP4 and / or a GIF.
 
     mp4: H.264, ``width`` x ``height``, T frames lasting T / fps seconds. gif: three quarters of
     that size, one frame per motion frame, 1000 / fps ms each, looping. Each file is written
-    atomically; returns the paths written (MP4 first).
+    atomically; returns the paths written (MP4 first). ``should_stop()`` is asked before every
+    frame and before each file is encoded (each takes under a second even for 196 frames): True
+    raises :class:`RenderCancelled` and leaves none of this call's files behind.
     """
     if mp4 is None and gif is None:
         raise ValueError("mp4 / gif: give at least one output path")
-    frames = list(render_frames(joints, target, target_mask, fps, width, height, title))
-    written = []
-    for out, encode in ((mp4, _encode_mp4), (gif, _encode_gif)):
-        if out is not None:
-            with atomic_path(out) as tmp:
-                encode(tmp, frames, fps)
-            written.append(Path(out))
+
+    def check() -> None:
+        if should_stop is not None and should_stop():
+            raise RenderCancelled("video rendering cancelled")
+
+    frames = []
+    for frame in render_frames(joints, target, target_mask, fps, width, height, title):
+        check()
+        frames.append(frame)
+    written: list[Path] = []
+    try:
+        for out, encode in ((mp4, _encode_mp4), (gif, _encode_gif)):
+            if out is not None:
+                check()
+                with atomic_path(out) as tmp:
+                    encode(tmp, frames, fps)
+                written.append(Path(out))
+    except RenderCancelled:
+        for path in written:
+            path.unlink(missing_ok=True)
+        raise
     return written
 
 
