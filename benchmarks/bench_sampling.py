@@ -24,7 +24,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from omni.control import ControlSpec  # noqa: E402
-from omni.guidance import GuidanceConfig, SpatialGuidance, keyframe_errors  # noqa: E402
+from omni.guidance import GUIDANCE_PRESETS, AdamGuidance, SpatialGuidance, keyframe_errors  # noqa: E402
 from omni.pipeline import GenerationCancelled, OmniControlPipeline  # noqa: E402
 
 TEXT = "a person walks forward and waves with the right hand"
@@ -67,7 +67,7 @@ def late_paper_step_seconds(pipe: OmniControlPipeline, control: ControlSpec) -> 
     mask = torch.from_numpy(mask_np)[None].to(pipe.device)
     hint = pipe.hint_norm.normalize(target) * mask
     den = ClassifierFreeDenoiser(pipe.model, pipe.encode_text(TEXT), hint, mask, scale=2.5)
-    g = SpatialGuidance(GuidanceConfig.paper(), pipe.feature_norm, pipe.hint_norm)
+    g = SpatialGuidance(GUIDANCE_PRESETS["paper"], pipe.feature_norm, pipe.hint_norm)
     x = torch.randn(1, frames, pipe.config.num_features, generator=torch.Generator().manual_seed(0)).to(pipe.device)
     t0 = time.perf_counter()
     with torch.no_grad():
@@ -83,11 +83,11 @@ def rule_table() -> list[str]:
     pipe = OmniControlPipeline.random_init(ModelConfig.tiny(), device="cpu")
     control = walk_control(120)
     rules = {
-        "official rule, K 10/500, T_s 10 (paper preset's guidance)": GuidanceConfig.paper(),
-        "paper-as-written rule (min Σ, loss / Σσ)": GuidanceConfig.paper().replace(rule="paper"),
-        "Adam lr 0.05→0.01, K 10/100, T_s 3": GuidanceConfig(rule="adam", iters_early=10, iters_late=100,
+        "official rule, K 10/500, T_s 10 (paper preset's guidance)": GUIDANCE_PRESETS["paper"],
+        "paper-as-written rule (min Σ, loss / Σσ)": GUIDANCE_PRESETS["paper"].with_rule("paper"),
+        "Adam lr 0.05→0.01, K 10/100, T_s 3": AdamGuidance(iters_early=10, iters_late=100,
                                                              late_threshold=3, lr=0.05, lr_decay=0.2),
-        "L-BFGS (default preset's guidance)": GuidanceConfig.default(),
+        "L-BFGS (default preset's guidance)": GUIDANCE_PRESETS["default"],
         "no guidance": None,
     }
     rows = ["| guidance (50 respaced steps, tiny random model, 120 frames) | mean err (m) | max err (m) | iterations | s |",

@@ -6,7 +6,7 @@ pushed towards them by gradient steps w.r.t. μ_t. Everything is vectorised: all
 and the 22 joints at once, selected by the boolean mask ``[B, T, 22, 3]`` (per joint, frame *and
 axis*, so "only y under a ceiling" or "only x–z on a floor path" are just masks).
 
-Update rules (``GuidanceConfig.rule``):
+Update rules (one typed config each, :class:`RuleGuidance`):
 
 * ``'official'`` — the released code, quirks included (spec §4, §9.1/9.4):
   loss = Σ_{b,n,j} ‖(P − H)·m‖₂ (an *unsquared, unnormalised* sum of per-joint distances);
@@ -27,8 +27,8 @@ Update rules (``GuidanceConfig.rule``):
   distances (smooth, so the quasi-Newton model fits). The decoder is nearly linear in the
   guided features, and L-BFGS reaches sub-centimetre keyframes in ~20-50 iterations where
   plain gradient steps need thousands. ``iters_*`` count L-BFGS iterations (each ~1.2
-  function evaluations); ``lr`` is unused; one optimiser serves the whole batch (the summed
-  loss is separable), so ``tol`` stops when *all* samples are within it.
+  function evaluations); ``lr`` is unused; each sample is optimised on its own (history,
+  line search, ``tol`` early exit), so a sample never depends on its batch-mates.
 
 Measured (benchmarks/bench_sampling.py --rules: random tiny model, 50 respaced DDPM steps,
 CFG 2.5, 5 pelvis + 3 right-wrist keys, 120 frames; mean keyframe error, unguided 3.89 m):
@@ -58,12 +58,10 @@ import torch
 from omni.motion.representation import TARGET_BONE_LENGTHS, features_to_joints
 from omni.motion.skeleton import PARENTS
 
-__all__ = ["GuidanceConfig", "SpatialGuidance", "GuidanceStats", "training_guidance", "keyframe_errors",
-           "bone_lengths", "temporal_smoother", "despike", "keyframe_window", "RuleGuidance", "OfficialGuidance",
-           "PaperRuleGuidance", "AdamGuidance", "NormalizedGuidance", "LbfgsGuidance", "RULE_CONFIGS",
-           "rule_guidance"]
+__all__ = ["RuleGuidance", "OfficialGuidance", "PaperRuleGuidance", "AdamGuidance", "NormalizedGuidance",
+           "LbfgsGuidance", "RULE_CONFIGS", "GUIDANCE_PRESETS", "make_guidance", "SpatialGuidance", "GuidanceStats",
+           "training_guidance", "keyframe_errors", "bone_lengths", "temporal_smoother", "despike", "keyframe_window"]
 
-Rule = Literal["official", "paper", "adam", "normalized", "lbfgs"]
 RULES = ("official", "paper", "adam", "normalized", "lbfgs")
 LBFGS_CHUNK = 10  # L-BFGS iterations between tolerance checks
 GUIDED_FEATURES = 67  # features_to_joints reads only dims 0..66 (root + ric)
@@ -71,156 +69,47 @@ _CHILDREN = list(range(1, len(PARENTS)))
 _PARENTS = [PARENTS[j] for j in _CHILDREN]
 
 
-# The spike-free settings of the default / fast presets (benchmarks/control_quality.py).
-SPIKE_FREE = {"smooth_frames": 8.0, "bone_weight": 1.0, "despike_frames": 1.5, "polish_iters": 60}
+def _check_int(owner: str, name: str, v: Any, allow_none: bool = False) -> None:
+    if allow_none and v is None:
+        return
+    if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+        raise ValueError(f"{owner}.{name} must be a non-negative int, got {v!r}")
 
 
-@dataclass(frozen=True)
-class GuidanceConfig:
-    """How spatial guidance updates μ_t. See the module docstring for the rules.
-
-    iters_early (K_e) / iters_late (K_l): iterations per diffusion step, K_l when
-    ``t < late_threshold`` (T_s, in the sampler's own — possibly respaced — indices).
-    scale: the numerator of the official / paper step size (20; 0.5 at training time).
-    min_variance: the 0.01 of ``max(Σ_t, 0.01)`` (official) / ``min(Σ_t, 0.01)`` (paper).
-    lr: step size of the 'adam' / 'normalized' rules (normalised-feature units).
-    lr_late: step size used when ``t < late_threshold`` (None → lr).
-    zero_frame0: zero the gradient of every feature of frame 0 (official).
-    variable: 'mu' guides the posterior mean after the network (official inference);
-    'x_t' guides the noisy input before the network (the official training-time placement).
-    tol: early-exit tolerance in metres (None → always run all iterations).
-    skip_above: do not guide while ``t > skip_above`` (None → guide every step).
-    lr_decay: 'adam'/'normalized' learning rate multiplier reached at the last of the K
-    iterations of a step (geometric decay; 1 = constant). Decay lets Adam settle instead of
-    oscillating at ~lr around the keyframes.
-    divide_by_keyframes: the 1/V_b of the official / paper step (False at training time,
-    where the official step is a flat ``0.5·Σ̃``).
-    """
-    rule: Rule = "adam"
-    iters_early: int = 10
-    iters_late: int = 500
-    late_threshold: int = 10
-    scale: float = 20.0
-    min_variance: float = 0.01
-    lr: float = 0.05
-    lr_late: float | None = None
-    zero_frame0: bool = True
-    variable: Literal["mu", "x_t"] = "mu"
-    tol: float | None = None
-    skip_above: int | None = None
-    divide_by_keyframes: bool = True
-    lr_decay: float = 1.0
-    # Spike-free control (ours; 0 = the official per-frame correction). smooth_frames: the L-BFGS
-    # correction is a Gaussian-smoothed displacement (σ in frames, capped at half the median gap
-    # between keyframes so dense controls stay exact), so a keyframe pulls its neighbours along
-    # instead of teleporting one frame. bone_weight: + weight · Σ (bone length − the skeleton's)²
-    # in the objective, on frames within ~smooth_frames of a keyframe, so a pulled wrist drags
-    # its elbow instead of stretching the forearm.
-    smooth_frames: float = 0.0
-    bone_weight: float = 0.0
-    # despike_frames: before each correction, low-pass μ's guided features (Gaussian σ in frames)
-    # inside a window of ±smooth_frames around the keyframes. The realism branch of an
-    # undertrained model meets a hint by bending one frame; this removes the kink it leaves,
-    # and the smooth correction then meets the keyframe again without one.
-    despike_frames: float = 0.0
-    # polish_iters: after the last denoising step, L-BFGS on the clean motion minimising the
-    # keyframe error + Σ over every frame of (bone length − the skeleton's)² + a pull towards the
-    # model's output: every bone rigid (real clips: CV 1e-6), keyframes kept. 0 = off (official).
-    polish_iters: int = 0
-    # weight of Σ (Δ feature)² (normalised units) in the polish objective; measured: 1e-3 leaves
-    # bone CV at 0.6-1 %, 1e-4 at 0.2-0.3 % (lift-box, walk) with keyframes 1 mm.
-    polish_stay: float = 1e-4
-    # weight of Σ (second difference)² of the *controlled* joints (any keyframe in the sample) in
-    # the polish: a dense path met to ±1 cm with per-frame residuals still jitters by 4 cm of
-    # second difference; the targets are smooth, so smoothness and accuracy agree. Measured
-    # (pelvis circle, lift box): 0 -> every dense key spikes; 1.0 -> 2.1 cm / 4.6 mm errors;
-    # 0.1 with 60 iterations -> 1 % spikes, 1.5 cm / 2.2 mm.
-    polish_accel: float = 0.1
-
-    def __post_init__(self) -> None:
-        if self.rule not in RULES:
-            raise ValueError(f"GuidanceConfig.rule must be one of {RULES}, got {self.rule!r}")
-        for name in ("iters_early", "iters_late", "late_threshold"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise ValueError(f"GuidanceConfig.{name} must be a non-negative int, got {v!r}")
-        for name in ("scale", "min_variance", "lr"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"GuidanceConfig.{name} must be a positive number, got {v!r}")
-        if self.lr_late is not None and not (math.isfinite(self.lr_late) and self.lr_late > 0):
-            raise ValueError(f"GuidanceConfig.lr_late must be a positive number, got {self.lr_late!r}")
-        if not (math.isfinite(self.lr_decay) and 0 < self.lr_decay <= 1):
-            raise ValueError(f"GuidanceConfig.lr_decay must be in (0, 1], got {self.lr_decay!r}")
-        if self.variable not in ("mu", "x_t"):
-            raise ValueError(f"GuidanceConfig.variable must be 'mu' or 'x_t', got {self.variable!r}")
-        if isinstance(self.polish_iters, bool) or not isinstance(self.polish_iters, int) or self.polish_iters < 0:
-            raise ValueError(f"GuidanceConfig.polish_iters must be a non-negative int, got {self.polish_iters!r}")
-        for name in ("smooth_frames", "bone_weight", "despike_frames", "polish_stay", "polish_accel"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ValueError(f"GuidanceConfig.{name} must be a non-negative number, got {v!r}")
-        if (self.smooth_frames or self.bone_weight or self.despike_frames) and self.rule != "lbfgs":
-            raise ValueError("GuidanceConfig.smooth_frames / bone_weight / despike_frames need rule='lbfgs'")
-        if self.tol is not None and not (math.isfinite(self.tol) and self.tol > 0):
-            raise ValueError(f"GuidanceConfig.tol must be a positive number of metres, got {self.tol!r}")
-        # A field the rule never reads must keep its default: setting it would change nothing.
-        ignored = [f.name for f in fields(self) if f.name in _RULE_ONLY and self.rule not in _RULE_ONLY[f.name]
-                   and getattr(self, f.name) != f.default]
-        if ignored:
-            raise ValueError(f"GuidanceConfig.{ignored[0]}: the {self.rule!r} rule does not read it "
-                             f"(only {', '.join(_RULE_ONLY[ignored[0]])} do)")
-
-    @classmethod
-    def paper(cls) -> "GuidanceConfig":
-        """The official inference exactly (use with T = 1000 DDPM steps): K_e 10, K_l 500, T_s 10,
-        τ = 20·max(Σ_t, 0.01)/V, frame-0 gradient zeroed, guiding μ_t, no early exit."""
-        return cls(rule="official", iters_early=10, iters_late=500, late_threshold=10, scale=20.0,
-                   min_variance=0.01, zero_frame0=True, variable="mu", tol=None)
-
-    @classmethod
-    def default(cls) -> "GuidanceConfig":
-        """Ours for ~50 respaced steps (chosen by measurement, benchmarks/bench_sampling.py and
-        benchmarks/control_quality.py): L-BFGS, 5 iterations per step, 100 on the last 2 steps,
-        stop at 5 mm; the correction is smooth over ±8 frames, keeps bones rigid near the
-        keyframes and removes the realism branch's one-frame kinks (no teleports)."""
-        return cls(rule="lbfgs", iters_early=5, iters_late=100, late_threshold=2, zero_frame0=False, tol=0.005,
-                   **SPIKE_FREE)
-
-    @classmethod
-    def fast(cls) -> "GuidanceConfig":
-        """Previews (~20 steps): L-BFGS, 3 iterations per step, up to 100 on the last step, stop
-        at 1 cm; spike-free as ``default``."""
-        return cls(rule="lbfgs", iters_early=3, iters_late=100, late_threshold=1, zero_frame0=False, tol=0.01,
-                   **SPIKE_FREE)
-
-    @classmethod
-    def preset(cls, name: str) -> "GuidanceConfig":
-        if name not in ("paper", "default", "fast"):
-            raise ValueError(f"guidance preset must be 'paper', 'default' or 'fast', got {name!r}")
-        return getattr(cls, name)()
-
-    def replace(self, **changes: Any) -> "GuidanceConfig":
-        return replace(self, **changes)
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    def iterations(self, t: int) -> int:
-        """K for diffusion index ``t`` (0 when ``t > skip_above``)."""
-        if self.skip_above is not None and t > self.skip_above:
-            return 0
-        return self.iters_late if t < self.late_threshold else self.iters_early
+def _check_number(owner: str, name: str, v: Any, positive: bool = False, allow_none: bool = False) -> None:
+    if allow_none and v is None:
+        return
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or (positive and v == 0):
+        raise ValueError(f"{owner}.{name} must be a {'positive' if positive else 'non-negative'} number, got {v!r}")
 
 
 # ---------------------------------------------------------------------- one typed config per rule
 @dataclass(frozen=True)
 class RuleGuidance:
-    """Spatial guidance with one update rule, holding only the fields that rule reads (so a
-    setting that would change nothing cannot be given: ``LbfgsGuidance(lr=0.1)`` is a
-    ``TypeError``, ``.replace(lr=0.1)`` a ``ValueError``). The fields below are the ones every
-    rule reads (see :class:`GuidanceConfig` for their meaning); each subclass adds its own.
-    :meth:`to_config` gives the engine's :class:`GuidanceConfig`, which validates the values."""
+    """How spatial guidance updates μ_t: one update rule (the subclass) holding only the fields
+    that rule reads, so a setting that would change nothing cannot be given
+    (``LbfgsGuidance(lr=0.1)`` is a ``TypeError``, ``.replace(lr=0.1)`` and
+    ``make_guidance("lbfgs", lr=0.1)`` a ``ValueError``). :class:`SpatialGuidance` reads it.
+
+    The fields every rule reads:
+    iters_early (K_e) / iters_late (K_l): iterations per diffusion step, K_l when
+    ``t < late_threshold`` (T_s, in the sampler's own — possibly respaced — indices).
+    zero_frame0: zero the gradient of every feature of frame 0 (official).
+    variable: 'mu' guides the posterior mean after the network (official inference);
+    'x_t' guides the noisy input before the network (the official training-time placement).
+    tol: early-exit tolerance in metres (None → always run all iterations).
+    skip_above: do not guide while ``t > skip_above`` (None → guide every step).
+    polish_iters: after the last denoising step, L-BFGS on the clean motion minimising the
+    keyframe error + Σ over every frame of (bone length − the skeleton's)² + a pull towards the
+    model's output: every bone rigid (real clips: CV 1e-6), keyframes kept. 0 = off (official).
+    polish_stay: weight of Σ (Δ feature)² (normalised units) in the polish objective; measured:
+    1e-3 leaves bone CV at 0.6-1 %, 1e-4 at 0.2-0.3 % (lift-box, walk) with keyframes 1 mm.
+    polish_accel: weight of Σ (second difference)² of the *controlled* joints (any keyframe in
+    the sample) in the polish: a dense path met to ±1 cm with per-frame residuals still jitters
+    by 4 cm of second difference; the targets are smooth, so smoothness and accuracy agree.
+    Measured (pelvis circle, lift box): 0 -> every dense key spikes; 1.0 -> 2.1 cm / 4.6 mm
+    errors; 0.1 with 60 iterations -> 1 % spikes, 1.5 cm / 2.2 mm.
+    """
     rule: ClassVar[str] = ""
     iters_early: int = 10
     iters_late: int = 500
@@ -234,14 +123,31 @@ class RuleGuidance:
     polish_accel: float = 0.1
 
     def __post_init__(self) -> None:
-        self.to_config()
+        self._validate(type(self).__name__)
 
-    def to_config(self) -> GuidanceConfig:
-        return GuidanceConfig(rule=self.rule, **asdict(self))
+    def _validate(self, owner: str) -> None:
+        for name in ("iters_early", "iters_late", "late_threshold", "polish_iters"):
+            _check_int(owner, name, getattr(self, name))
+        _check_int(owner, "skip_above", self.skip_above, allow_none=True)
+        if not isinstance(self.zero_frame0, bool):
+            raise ValueError(f"{owner}.zero_frame0 must be True or False, got {self.zero_frame0!r}")
+        if self.variable not in ("mu", "x_t"):
+            raise ValueError(f"{owner}.variable must be 'mu' or 'x_t', got {self.variable!r}")
+        if self.tol is not None and not (isinstance(self.tol, (int, float)) and not isinstance(self.tol, bool)
+                                         and math.isfinite(self.tol) and self.tol > 0):
+            raise ValueError(f"{owner}.tol must be a positive number of metres, got {self.tol!r}")
+        for name in ("polish_stay", "polish_accel"):
+            _check_number(owner, name, getattr(self, name))
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
         return tuple(f.name for f in fields(cls))
+
+    def iterations(self, t: int) -> int:
+        """K for diffusion index ``t`` (0 when ``t > skip_above``)."""
+        if self.skip_above is not None and t > self.skip_above:
+            return 0
+        return self.iters_late if t < self.late_threshold else self.iters_early
 
     def replace(self, **changes: Any) -> "RuleGuidance":
         """A copy with ``changes``; ValueError naming a field this rule does not read."""
@@ -251,6 +157,16 @@ class RuleGuidance:
                              f"its settings are {', '.join(self.field_names())}")
         return replace(self, **changes)
 
+    def with_rule(self, rule: str) -> "RuleGuidance":
+        """The same settings under another rule: the fields both read carry over; a field only
+        this rule reads must be at its default (a switch never drops a setting silently)."""
+        cls = _rule_class(rule)
+        dropped = [f.name for f in fields(self) if f.name not in cls.field_names()
+                   and getattr(self, f.name) != f.default]
+        if dropped:
+            raise ValueError(f"{dropped[0]}: the {rule!r} guidance rule does not read it")
+        return cls(**{k: v for k, v in asdict(self).items() if k in cls.field_names()})
+
     def to_dict(self) -> dict[str, Any]:
         return {"rule": self.rule, **asdict(self)}
 
@@ -258,11 +174,19 @@ class RuleGuidance:
 @dataclass(frozen=True)
 class OfficialGuidance(RuleGuidance):
     """The released code's rule: ``μ ← μ − scale·max(Σ_t, min_variance)/V · ∇`` (V: the most
-    keyframes of one joint; ``divide_by_keyframes=False`` drops it, as training does)."""
+    keyframes of one joint; ``divide_by_keyframes=False`` drops it, as training does).
+    scale: the numerator (20; 0.5 at training time); min_variance: the 0.01 of max(Σ_t, 0.01)."""
     rule: ClassVar[str] = "official"
     scale: float = 20.0
     min_variance: float = 0.01
     divide_by_keyframes: bool = True
+
+    def _validate(self, owner: str) -> None:
+        super()._validate(owner)
+        for name in ("scale", "min_variance"):
+            _check_number(owner, name, getattr(self, name), positive=True)
+        if not isinstance(self.divide_by_keyframes, bool):
+            raise ValueError(f"{owner}.divide_by_keyframes must be True or False, got {self.divide_by_keyframes!r}")
 
 
 @dataclass(frozen=True)
@@ -273,12 +197,25 @@ class PaperRuleGuidance(OfficialGuidance):
 
 @dataclass(frozen=True)
 class AdamGuidance(RuleGuidance):
-    """Adam on μ_t with learning rate ``lr`` (``lr_late`` on the late steps), decayed to
-    ``lr_decay``·lr over the K iterations of a step."""
+    """Adam on μ_t with learning rate ``lr`` (normalised-feature units; ``lr_late`` on the late
+    steps, None → lr), decayed geometrically to ``lr_decay``·lr at the last of the K iterations
+    of a step (1 = constant): decay lets Adam settle instead of oscillating at ~lr around the
+    keyframes."""
     rule: ClassVar[str] = "adam"
     lr: float = 0.05
     lr_late: float | None = None
     lr_decay: float = 1.0
+
+    def _validate(self, owner: str) -> None:
+        super()._validate(owner)
+        _check_number(owner, "lr", self.lr, positive=True)
+        _check_number(owner, "lr_late", self.lr_late, positive=True, allow_none=True)
+        _check_number(owner, "lr_decay", self.lr_decay, positive=True)
+        if self.lr_decay > 1:
+            raise ValueError(f"{owner}.lr_decay must be in (0, 1], got {self.lr_decay!r}")
+
+    def step_size(self, t: int) -> float:
+        return self.lr_late if (self.lr_late is not None and t < self.late_threshold) else self.lr
 
 
 @dataclass(frozen=True)
@@ -289,27 +226,74 @@ class NormalizedGuidance(AdamGuidance):
 
 @dataclass(frozen=True)
 class LbfgsGuidance(RuleGuidance):
-    """L-BFGS on squared keyframe distances (no step size), with the spike-free terms."""
+    """L-BFGS on squared keyframe distances (no step size), with the spike-free terms (ours;
+    0 = the official per-frame correction).
+
+    smooth_frames: the correction is a Gaussian-smoothed displacement (σ in frames, capped at
+    half the median gap between keyframes so dense controls stay exact), so a keyframe pulls
+    its neighbours along instead of teleporting one frame.
+    bone_weight: + weight · Σ (bone length − the skeleton's)² in the objective, on frames within
+    ~smooth_frames of a keyframe, so a pulled wrist drags its elbow instead of stretching the
+    forearm.
+    despike_frames: before each correction, low-pass μ's guided features (Gaussian σ in frames)
+    inside a window of ±smooth_frames around the keyframes. The realism branch of an
+    undertrained model meets a hint by bending one frame; this removes the kink it leaves, and
+    the smooth correction then meets the keyframe again without one."""
     rule: ClassVar[str] = "lbfgs"
     smooth_frames: float = 0.0
     bone_weight: float = 0.0
     despike_frames: float = 0.0
 
+    def _validate(self, owner: str) -> None:
+        super()._validate(owner)
+        for name in ("smooth_frames", "bone_weight", "despike_frames"):
+            _check_number(owner, name, getattr(self, name))
+
 
 RULE_CONFIGS: dict[str, type[RuleGuidance]] = {
     c.rule: c for c in (OfficialGuidance, PaperRuleGuidance, AdamGuidance, NormalizedGuidance, LbfgsGuidance)}
-# GuidanceConfig field -> the rules that read it, for the fields not every rule reads
+# field -> the rules that read it, for the fields not every rule reads (error messages)
 _RULE_ONLY: dict[str, tuple[str, ...]] = {
     name: tuple(r for r, c in RULE_CONFIGS.items() if name in c.field_names())
     for c in RULE_CONFIGS.values() for name in c.field_names() if name not in RuleGuidance.field_names()}
 
 
-def rule_guidance(config: "GuidanceConfig | RuleGuidance") -> RuleGuidance:
-    """The typed config of a :class:`GuidanceConfig` (its rule's fields only)."""
-    if isinstance(config, RuleGuidance):
-        return config
-    cls = RULE_CONFIGS[config.rule]
-    return cls(**{name: getattr(config, name) for name in cls.field_names()})
+def _rule_class(rule: Any) -> type[RuleGuidance]:
+    if rule not in RULE_CONFIGS:
+        raise ValueError(f"rule: must be one of {', '.join(RULES)}, got {rule!r}")
+    return RULE_CONFIGS[rule]
+
+
+def make_guidance(rule: str = "lbfgs", **settings: Any) -> RuleGuidance:
+    """The typed config of ``rule`` from flat settings (a JSON object's fields); ValueError
+    naming a setting the rule does not read or an unknown one."""
+    cls = _rule_class(rule)
+    for name in settings:
+        if name not in cls.field_names():
+            if name in _RULE_ONLY:
+                raise ValueError(f"{name}: the {rule!r} rule does not read it (only {', '.join(_RULE_ONLY[name])} do)")
+            raise ValueError(f"{name}: unknown guidance setting; the {rule!r} rule's are {', '.join(cls.field_names())}")
+    return cls(**settings)
+
+
+# The spike-free settings of the default / fast presets (benchmarks/control_quality.py).
+SPIKE_FREE = {"smooth_frames": 8.0, "bone_weight": 1.0, "despike_frames": 1.5, "polish_iters": 60}
+GUIDANCE_PRESETS: dict[str, RuleGuidance] = {
+    # The official inference exactly (use with T = 1000 DDPM steps): K_e 10, K_l 500, T_s 10,
+    # τ = 20·max(Σ_t, 0.01)/V, frame-0 gradient zeroed, guiding μ_t, no early exit.
+    "paper": OfficialGuidance(iters_early=10, iters_late=500, late_threshold=10, scale=20.0, min_variance=0.01,
+                              zero_frame0=True, variable="mu", tol=None),
+    # Ours for ~50 respaced steps (chosen by measurement, benchmarks/bench_sampling.py and
+    # benchmarks/control_quality.py): L-BFGS, 5 iterations per step, 100 on the last 2 steps, stop
+    # at 5 mm; the correction is smooth over ±8 frames, keeps bones rigid near the keyframes and
+    # removes the realism branch's one-frame kinks (no teleports).
+    "default": LbfgsGuidance(iters_early=5, iters_late=100, late_threshold=2, zero_frame0=False, tol=0.005,
+                             **SPIKE_FREE),
+    # Previews (~20 steps): L-BFGS, 3 iterations per step, up to 100 on the last step, stop at
+    # 1 cm; spike-free as default.
+    "fast": LbfgsGuidance(iters_early=3, iters_late=100, late_threshold=1, zero_frame0=False, tol=0.01,
+                          **SPIKE_FREE),
+}
 
 
 @dataclass
@@ -404,10 +388,11 @@ class SpatialGuidance:
     (:meth:`targets_from_hint`). ``stats`` records what each call did.
     """
 
-    def __init__(self, config: GuidanceConfig, feature_norm: Any, hint_norm: Any = None,
+    def __init__(self, config: RuleGuidance, feature_norm: Any, hint_norm: Any = None,
                  extra_loss: Any = None) -> None:
-        if not isinstance(config, GuidanceConfig):
-            raise ValueError(f"config must be a GuidanceConfig, got {type(config).__name__}")
+        if not isinstance(config, RuleGuidance):
+            raise ValueError(f"config must be a RuleGuidance (e.g. GUIDANCE_PRESETS['default']), "
+                             f"got {type(config).__name__}")
         if extra_loss is not None and not callable(extra_loss):
             raise ValueError("extra_loss: must be callable(joints, squared) -> (loss [B], worst [B]) or None")
         self.config, self.feature_norm, self.hint_norm = config, feature_norm, hint_norm
@@ -484,7 +469,7 @@ class SpatialGuidance:
         if k == 0 or not bool(active_samples.any()):
             return mu.detach()
         target = target.to(mu.dtype)
-        lr = cfg.lr_late if (cfg.lr_late is not None and int(t) < cfg.late_threshold) else cfg.lr
+        lr = cfg.step_size(int(t)) if isinstance(cfg, AdamGuidance) else None   # Adam / normalized
         n_keys = mask.any(-1).flatten(1).sum(1).clamp(min=1).to(mu.dtype)  # Σσ per sample
         frame_keep = torch.ones_like(mu[:1, :, :1])
         if cfg.zero_frame0:
@@ -495,7 +480,7 @@ class SpatialGuidance:
                 if cfg.rule in ("official", "paper") else None)
         x = mu.detach().clone().requires_grad_(True)
         opt = torch.optim.Adam([x], lr=lr) if cfg.rule == "adam" else None
-        gamma = cfg.lr_decay ** (1.0 / max(k - 1, 1))
+        gamma = cfg.lr_decay ** (1.0 / max(k - 1, 1)) if lr is not None else 1.0
         before = after = float("nan")
         done = 0
         for it in range(k):
@@ -543,8 +528,27 @@ class SpatialGuidance:
     def _lbfgs(self, mu: torch.Tensor, t: int, k: int, target: torch.Tensor, mask: torch.Tensor,
                frame_keep: torch.Tensor) -> torch.Tensor:
         """L-BFGS (strong-Wolfe line search) on Σ squared keyframe distances, in chunks of
-        ``LBFGS_CHUNK`` iterations so the tolerance can stop it. The samples of a batch are
-        independent, so their summed loss is separable and one optimiser serves them all.
+        ``LBFGS_CHUNK`` iterations so the tolerance can stop it. Each sample is its own problem
+        (its own history, line search and early exit): one optimiser over the batch would make a
+        sample depend on its batch-mates (measured: sample 0 changed with ``num_samples``).
+        Samples without keyframes (and no constraint terms) are left as they are."""
+        active = mask.flatten(1).any(1).tolist()
+        outs, evals, before, after = [], 0, [], []
+        for b in range(mu.shape[0]):
+            if not (active[b] or self.extra_loss is not None):
+                outs.append(mu[b:b + 1].detach())
+                continue
+            out, n, e0, e1 = self._lbfgs_one(mu[b:b + 1], k, target[b:b + 1], mask[b:b + 1], frame_keep)
+            outs.append(out)
+            evals, before, after = evals + n, before + [e0], after + [e1]
+        self.stats.calls.append({"t": t, "iterations": evals, "max_error_before": max(before),
+                                 "max_error_after": max(after)})
+        return torch.cat(outs)
+
+    def _lbfgs_one(self, mu: torch.Tensor, k: int, target: torch.Tensor, mask: torch.Tensor,
+                   frame_keep: torch.Tensor) -> tuple[torch.Tensor, int, float, float]:
+        """:meth:`_lbfgs` on one sample (``mu [1, T, 263]``): (guided μ, function evaluations,
+        worst error before, after).
 
         The variable is a displacement ``z`` of the guided features: ``μ' = μ + S z`` with
         ``S`` a per-sample temporal Gaussian (``smooth_frames``; identity when 0), plus the
@@ -611,19 +615,24 @@ class SpatialGuidance:
             after = float(keyframe_errors(joints_out, target, mask).max())
             if self.extra_loss is not None:
                 after = max(after, float(self.extra_loss(joints_out, True)[1].max()))
-        self.stats.calls.append({"t": t, "iterations": evals[0], "max_error_before": before,
-                                 "max_error_after": after})
-        return out
+        return out, evals[0], before, after
 
     def polish(self, x0: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
                frame_mask: torch.Tensor | None = None) -> torch.Tensor:
         """Rigid-skeleton polish of a finished motion ``x0 [B, T, 263]`` (normalised): L-BFGS
         (``polish_iters``) on features 0..66 minimising Σ keyframe distance² + Σ over the real
         frames (``frame_mask [B, T]``, default all) of (bone − skeleton bone)² + ``polish_stay``
-        · Σ Δ². Works without keyframes too."""
-        cfg = self.config
-        if cfg.polish_iters == 0:
+        · Σ Δ². Works without keyframes too. One problem per sample (as :meth:`_lbfgs`)."""
+        if self.config.polish_iters == 0:
             return x0
+        return torch.cat([self._polish_one(x0[b:b + 1], target[b:b + 1], mask[b:b + 1],
+                                           None if frame_mask is None else frame_mask[b:b + 1])
+                          for b in range(x0.shape[0])])
+
+    def _polish_one(self, x0: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
+                    frame_mask: torch.Tensor | None) -> torch.Tensor:
+        """:meth:`polish` of one sample ``x0 [1, T, 263]``."""
+        cfg = self.config
         rest = x0[..., GUIDED_FEATURES:].detach()
         base = x0[..., :GUIDED_FEATURES].detach()
         x = torch.zeros_like(base, requires_grad=True)
@@ -679,9 +688,8 @@ def training_guidance(x_t: torch.Tensor, t: torch.Tensor, hint: torch.Tensor, hi
         raise ValueError(f"t: expected shape [{x_t.shape[0]}], got {tuple(t.shape)}")
     diffusion = diffusion or _DEFAULT_DIFFUSION.setdefault("d", GaussianDiffusion())
     variance = torch.exp(torch.as_tensor(diffusion.posterior_log_variance_clipped)[t.cpu().long()])
-    cfg = GuidanceConfig(rule="official", iters_early=iters[0], iters_late=iters[1],
-                         late_threshold=late_threshold, scale=scale, zero_frame0=True,
-                         variable="x_t", divide_by_keyframes=False)
+    cfg = OfficialGuidance(iters_early=iters[0], iters_late=iters[1], late_threshold=late_threshold,
+                           scale=scale, zero_frame0=True, variable="x_t", divide_by_keyframes=False)
     g = SpatialGuidance(cfg, feature_norm, hint_norm)
     mask = hint_mask.bool()
     return g(x_t, int(t[0]), variance, g.targets_from_hint(hint, mask), mask)

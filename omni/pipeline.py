@@ -10,9 +10,9 @@ would ignore:
 
 | preset  | sampler | steps | cfg | guidance | start |
 |---|---|---|---|---|---|
-| fast    | DDPM    | 20    | 2.5 | ``GuidanceConfig.fast()``  (L-BFGS, tol 1 cm, spike-free) | auto |
-| default | DDPM    | 50    | 2.5 | ``GuidanceConfig.default()`` (L-BFGS, tol 5 mm, spike-free) | auto |
-| paper   | DDPM    | 1000  | 2.5 | ``GuidanceConfig.paper()`` (the official code exactly) | noise |
+| fast    | DDPM    | 20    | 2.5 | ``GUIDANCE_PRESETS["fast"]``  (L-BFGS, tol 1 cm, spike-free) | auto |
+| default | DDPM    | 50    | 2.5 | ``GUIDANCE_PRESETS["default"]`` (L-BFGS, tol 5 mm, spike-free) | auto |
+| paper   | DDPM    | 1000  | 2.5 | ``GUIDANCE_PRESETS["paper"]`` (the official code exactly) | noise |
 
 Start (``init=``): ``noise`` is the paper's pure Gaussian noise; ``retrieval`` starts from the
 real bank clip that best matches the prompt, noised to ``init_strength`` of the steps
@@ -48,19 +48,27 @@ import torch
 
 from omni.control import ControlSpec
 from omni.diffusion import ClassifierFreeDenoiser, GaussianDiffusion, SamplingCancelled, StepInfo, sample
-from omni.guidance import GuidanceConfig, SpatialGuidance
+from omni.guidance import RuleGuidance, SpatialGuidance
 from omni.motion import skeleton as sk
 from omni.motion.normalization import FeatureNorm, HintNorm
 from omni.motion.representation import TARGET_OFFSETS, features_to_joints
 from omni.sampling import SAMPLING_PRESETS, SamplingConfig
 
-__all__ = ["OmniControlPipeline", "GenerationResult", "GenerationCancelled", "PRESETS", "default_norms"]
+__all__ = ["OmniControlPipeline", "GenerationResult", "GenerationCancelled", "PRESETS", "default_norms",
+           "sample_generators"]
 
 # One typed SamplingConfig per preset (omni.sampling): steps, sampler, CFG, start, realism and the
 # guidance rule with only the fields it reads; generate()'s keyword overrides are applied to it.
 PRESETS: dict[str, SamplingConfig] = SAMPLING_PRESETS
 MAX_SAMPLES = 64
 RETRIEVAL_MARGIN = 0.05      # clips within this caption similarity of the best are equally good starts
+
+
+def sample_generators(seed: int, num_samples: int) -> list[torch.Generator]:
+    """One CPU generator per sample: sample ``i`` of a run with ``seed`` draws all its noise from
+    ``seed + i`` (CPU noise: the same numbers on any device). A sample therefore never depends on
+    its batch-mates, and variation ``i`` of a run is the single run with seed ``seed + i``."""
+    return [torch.Generator(device="cpu").manual_seed(int(seed) + i) for i in range(int(num_samples))]
 
 
 class GenerationCancelled(RuntimeError):
@@ -253,7 +261,7 @@ class OmniControlPipeline:
 
     def check_inputs(self, text: Any, control: Any, length: Any, seed: Any, num_samples: Any,
                      preset: Any, steps: Any, progress: Any, overrides: dict[str, Any]
-                     ) -> tuple[ControlSpec | None, int, dict[str, Any], GuidanceConfig]:
+                     ) -> tuple[ControlSpec | None, int, dict[str, Any], RuleGuidance | None]:
         """Validate everything up front; returns (control, length, sampler settings, guidance)."""
         if not isinstance(text, str):
             raise ValueError(f"text: must be a string, got {type(text).__name__}")
@@ -294,7 +302,7 @@ class OmniControlPipeline:
         settings = {"sampler": config.sampler, "steps": config.steps, "cfg_scale": config.cfg_scale,
                     "eta": config.eta, "realism": config.realism, "foot_cleanup": bool(cleanup),
                     "init": init, "init_strength": float(config.init_strength), "init_fit": config.init_fit}
-        return spec, n, settings, config.guidance_config()
+        return spec, n, settings, config.guidance
 
     # ------------------------------------------------------------------ generate
     def generate(self, text: str, control: Any = None, length: int | None = None, seed: int = 0,
@@ -312,7 +320,7 @@ class OmniControlPipeline:
         for precedence); steps: overrides the preset's denoising steps; progress(step, total,
         preview_joints (N, length, 22, 3)) runs once per step, 1-based, and ``False`` cancels
         (:class:`GenerationCancelled`). overrides: cfg_scale, sampler ('ddpm'|'ddim'), eta,
-        guidance (preset name | dict | GuidanceConfig | None), guidance_rule, guidance_iters,
+        guidance (preset name | dict | RuleGuidance | None), guidance_rule, guidance_iters,
         guidance_iters_late, guidance_late_threshold, guidance_lr, guidance_strength (the
         official numerator 20), guidance_tol, guidance_variable ('mu' | 'x_t'), zero_frame0,
         realism (False: the network sees no hint; spatial guidance still uses the targets).
@@ -364,7 +372,7 @@ class OmniControlPipeline:
             preview = self.decode(info.x0_hat[:, :n]).detach().cpu().numpy()
             return progress(info.step + 1, info.total, preview)
 
-        generator = torch.Generator(device="cpu").manual_seed(int(seed))  # CPU noise: same on any device
+        generator = sample_generators(seed, nb)
         init_x0, start, init_report = None, None, None
         if settings["init"] == "retrieval":
             fit = (target_np, mask_np) if settings["init_fit"] else (None, None)
@@ -401,6 +409,7 @@ class OmniControlPipeline:
                 m.update(summary_metrics(rows))
         settings.update({
             "preset": preset, "cfg_scale_used": cfg_scale, "seed": int(seed), "num_samples": nb,
+            "sample_seeds": [int(seed) + i for i in range(nb)],
             "length": n, "model_frames": frames, "device": str(dev),
             "text_encoder": getattr(self.text_encoder, "name", type(self.text_encoder).__name__),
             "guidance": None if gcfg is None else gcfg.to_dict(), "guidance_applied": use_guide,
@@ -418,7 +427,7 @@ class OmniControlPipeline:
 
     @staticmethod
     def _constraints(spec: ControlSpec | None, constraints: Any, length: int,
-                     gcfg: GuidanceConfig | None) -> Any:
+                     gcfg: RuleGuidance | None) -> Any:
         """The run's ``omni.constraints.ConstraintSet`` (the control's + ``constraints``) or None."""
         from omni.constraints import ConstraintSet
 
@@ -477,7 +486,7 @@ class OmniControlPipeline:
                                           scale=float(settings["cfg_scale"]), frame_mask=frame_mask)
         guide = SpatialGuidance(gcfg, self.feature_norm, self.hint_norm) if gcfg is not None else None
         guide_fn = guide.guide_fn(guide.targets_from_hint(hint, mask), mask) if guide and bool(mask.any()) else None
-        generator = torch.Generator(device="cpu").manual_seed(int(seed))
+        generator = sample_generators(seed, b)
         diffusion = self.diffusion(settings["steps"])
         init_x0, start = None, None
         if settings["init"] == "retrieval":  # each sample from the clip that best matches its text and control
@@ -506,16 +515,17 @@ class OmniControlPipeline:
         past ``length``), one bank clip per sample — a seeded pick among
         :meth:`RetrievalBank.starts` for the prompt and the control (``target`` / ``mask``
         ``(length, 22, 3)``; a pelvis route starts from a real walk laid onto it) — and what
-        was used (clip id, mirrored, caption, score, fit, window)."""
+        was used (clip id, mirrored, caption, score, fit, window). Sample ``i`` draws from
+        ``seed + i`` (as :func:`sample_generators`)."""
         from omni.motion.representation import joints_to_features
 
         bank = self.retrieval_bank
         pooled = self.text_encoder.encode([text])[0] if text.strip() else torch.zeros(self.config.text_dim)
         starts = bank.starts(pooled, length, target, mask, k=8, margin=RETRIEVAL_MARGIN)
-        rng = np.random.default_rng([seed, 7])
         out = torch.zeros(num_samples, frames, self.config.num_features)
         report = []
         for i in range(num_samples):
+            rng = np.random.default_rng([seed + i, 7])   # sample i's pick is seed + i's, whatever the batch
             pick = starts[int(rng.integers(len(starts)))]
             window, how = bank.window(pick, length, rng)
             feats = joints_to_features(window)  # (length, 263), re-origined and facing +z

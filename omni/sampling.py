@@ -20,7 +20,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any, Literal
 
-from omni.guidance import GuidanceConfig, RuleGuidance, rule_guidance
+from omni.guidance import GUIDANCE_PRESETS, RuleGuidance, make_guidance
 
 __all__ = ["SamplingConfig", "SAMPLING_PRESETS", "OVERRIDES", "SAMPLERS", "INITS", "DEFAULT_INIT_STRENGTH"]
 
@@ -120,10 +120,6 @@ class SamplingConfig:
         return replace(self, guidance=guidance, **own)
 
     # ------------------------------------------------------------------ views
-    def guidance_config(self) -> GuidanceConfig | None:
-        """The engine's flat guidance config (what ``SpatialGuidance`` reads)."""
-        return None if self.guidance is None else self.guidance.to_config()
-
     def to_dict(self) -> dict[str, Any]:
         return {"steps": self.steps, "sampler": self.sampler, "cfg_scale": self.cfg_scale, "eta": self.eta,
                 "init": self.init, "init_strength": self.init_strength, "init_fit": self.init_fit,
@@ -132,21 +128,22 @@ class SamplingConfig:
 
 
 def _guidance(value: Any) -> RuleGuidance | None:
-    """``guidance=`` of generate(): a preset name, ``'none'`` / None, a dict, a config."""
+    """``guidance=`` of generate(): a preset name, ``'none'`` / None, a dict (``rule`` plus that
+    rule's settings, default rule ``'lbfgs'``), a :class:`RuleGuidance`."""
     if value is None or (isinstance(value, str) and value.lower() == "none"):
         return None
     if isinstance(value, str):
         if value not in SAMPLING_PRESETS:
             raise ValueError(f"guidance: a preset name must be one of {', '.join(SAMPLING_PRESETS)}, got {value!r}")
         return SAMPLING_PRESETS[value].guidance
-    try:
-        if isinstance(value, dict):
-            return rule_guidance(GuidanceConfig(**value))
-        if isinstance(value, (GuidanceConfig, RuleGuidance)):
-            return rule_guidance(value)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"guidance: {err}") from None
-    raise ValueError(f"guidance: must be a preset name, dict, GuidanceConfig, RuleGuidance or None, got {value!r}")
+    if isinstance(value, RuleGuidance):
+        return value
+    if isinstance(value, dict):
+        try:
+            return make_guidance(**value)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"guidance: {err}") from None
+    raise ValueError(f"guidance: must be a preset name, dict, RuleGuidance or None, got {value!r}")
 
 
 def _apply(guidance: RuleGuidance, changes: dict[tuple[str, str], Any]) -> RuleGuidance:
@@ -155,11 +152,7 @@ def _apply(guidance: RuleGuidance, changes: dict[tuple[str, str], Any]) -> RuleG
     flat = {f: v for (_, f), v in changes.items()}
     try:
         if "rule" in flat:
-            rule = flat.pop("rule")
-            # the current rule's own fields must be at their defaults for the new rule (as in
-            # GuidanceConfig): a switch never drops a setting silently
-            config = replace(guidance.to_config(), rule=rule)
-            guidance = rule_guidance(config)
+            guidance = guidance.with_rule(flat.pop("rule"))
         for key, field in changes:
             if field != "rule" and field not in guidance.field_names():
                 raise ValueError(f"{key}: the {guidance.rule!r} guidance rule does not read {field} "
@@ -170,7 +163,7 @@ def _apply(guidance: RuleGuidance, changes: dict[tuple[str, str], Any]) -> RuleG
 
 
 SAMPLING_PRESETS: dict[str, SamplingConfig] = {
-    "fast": SamplingConfig(steps=20, guidance=rule_guidance(GuidanceConfig.fast()), init="auto"),
-    "default": SamplingConfig(steps=50, guidance=rule_guidance(GuidanceConfig.default()), init="auto"),
-    "paper": SamplingConfig(steps=1000, guidance=rule_guidance(GuidanceConfig.paper()), init="noise"),
+    "fast": SamplingConfig(steps=20, guidance=GUIDANCE_PRESETS["fast"], init="auto"),
+    "default": SamplingConfig(steps=50, guidance=GUIDANCE_PRESETS["default"], init="auto"),
+    "paper": SamplingConfig(steps=1000, guidance=GUIDANCE_PRESETS["paper"], init="noise"),
 }

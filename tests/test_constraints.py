@@ -10,7 +10,7 @@ import torch
 
 from omni.constraints import Constraint, ConstraintSet, WorldTransform, coerce_constraints
 from omni.control import ControlSpec, validate_control
-from omni.guidance import GuidanceConfig, SpatialGuidance
+from omni.guidance import GUIDANCE_PRESETS, SpatialGuidance
 from omni.pipeline import OmniControlPipeline, default_norms
 
 
@@ -118,12 +118,12 @@ def test_satisfied_constraints_cost_nothing():
     cset = ConstraintSet([{"type": "below", "joints": "all", "axis": "y", "value": 2.9}])
     loss_fn = cset.loss(40, 40)
     x = mu.clone().requires_grad_(True)
-    joints = SpatialGuidance(GuidanceConfig.fast(), fn, hn).decode(x)
+    joints = SpatialGuidance(GUIDANCE_PRESETS["fast"], fn, hn).decode(x)
     assert float(joints.detach()[..., 1].max()) < 2.9 - 0.01
     loss, worst = loss_fn(joints, True)
     loss.sum().backward()
     assert float(loss.detach()) == 0.0 and float(worst) == 0.0 and float(x.grad.abs().max()) == 0.0
-    cfg = GuidanceConfig.fast()
+    cfg = GUIDANCE_PRESETS["fast"]
     plain = SpatialGuidance(cfg, fn, hn)(mu, 0, 0.01, target, mask)
     hooked = SpatialGuidance(cfg, fn, hn, extra_loss=loss_fn)(mu, 0, 0.01, target, mask)
     assert torch.equal(plain, hooked)
@@ -136,10 +136,10 @@ def test_guidance_rules_push_out_of_a_violation(rule):
     torch.manual_seed(1)
     mu = torch.randn(1, 40, 263) * 0.3
     target, mask = torch.zeros(1, 40, 22, 3), torch.zeros(1, 40, 22, 3, dtype=torch.bool)
-    guide0 = SpatialGuidance(GuidanceConfig.fast(), fn, hn)
+    guide0 = SpatialGuidance(GUIDANCE_PRESETS["fast"], fn, hn)
     head_y = float(guide0.decode(mu)[0, 1:, 15, 1].max())   # the official rule never moves frame 0
     cset = ConstraintSet([{"type": "below", "joint": "head", "axis": "y", "value": head_y - 0.2, "margin": 0.0}])
-    cfg = GuidanceConfig.fast() if rule == "lbfgs" else GuidanceConfig.paper()
+    cfg = GUIDANCE_PRESETS["fast"] if rule == "lbfgs" else GUIDANCE_PRESETS["paper"]
     guide = SpatialGuidance(cfg, fn, hn, extra_loss=cset.loss(40, 40))
     out = guide(mu, 0, torch.tensor(0.5), target, mask, iterations=50)
     after = float(guide.decode(out)[0, 1:, 15, 1].max())

@@ -74,3 +74,15 @@ def test_shipped_model_meets_sparse_control_without_a_spike(pipe, example):
     m = res.metrics[0]
     assert m["mean_error_m"] < 0.01 and m["keyframe_spike_share"] == 0.0, m
     assert m["bone_length_cv"] < 0.02, m
+
+
+def test_shipped_model_variation_is_its_own_run(pipe):
+    """The studio's Variations: with a retrieval start, spatial guidance and foot cleanup, sample 1
+    of a two-variation run is bit for bit the single run with seed + 1 (issue 10 item 14)."""
+    control = {"length": 60, "joints": {"pelvis": [[0, 0, 0.9, 0], [59, 0.0, 0.9, 1.2]]}}
+    kw = dict(control=control, preset="fast", foot_cleanup=True)
+    two = pipe.generate("a person walks forward", seed=3, num_samples=2, **kw)
+    alone = pipe.generate("a person walks forward", seed=4, **kw)
+    assert two.settings["init"] == "retrieval"
+    assert two.settings["retrieved"][1] == alone.settings["retrieved"][0]
+    assert np.array_equal(two.joints[1], alone.joints[0])

@@ -126,11 +126,11 @@ def test_cfg_wrapper_on_a_tiny_cmdm():
             if not p.abs().sum():
                 p.normal_(0, 0.05)
         one = ClassifierFreeDenoiser(model, txt, hint, mask, scale=1.0)(x, t)
-        assert calls == [2]
-        assert torch.allclose(one, model(x, t, txt, hint, mask, uncond=False))
+        assert calls == [1, 1]   # one forward per sample: a sample never depends on its batch-mates
+        assert torch.allclose(one, model(x, t, txt, hint, mask, uncond=False), atol=1e-5)
         calls.clear()
         out = ClassifierFreeDenoiser(model, txt, hint, mask, scale=2.5)(x, t)
-        assert calls == [4]  # cond and uncond in ONE batched forward
+        assert calls == [2, 2]  # per sample, cond and uncond in ONE forward of two
         cond = model(x, t, txt, hint, mask, uncond=False)
         unc = model(x, t, txt, hint, mask, uncond=True)
         assert torch.allclose(out, unc + 2.5 * (cond - unc), atol=1e-4)

@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from omni.diffusion import ClassifierFreeDenoiser, GaussianDiffusion, sample
-from omni.guidance import GuidanceConfig, SpatialGuidance, keyframe_errors, training_guidance
+from omni.guidance import (GUIDANCE_PRESETS, AdamGuidance, LbfgsGuidance, SpatialGuidance, keyframe_errors,
+                           make_guidance, training_guidance)
 from omni.model import CMDM, ModelConfig
 from omni.pipeline import default_norms
 
@@ -66,7 +67,7 @@ def test_default_guidance_converges(setup, norms, spike_free):
     model, text, hint, target, mask = setup
     den = ClassifierFreeDenoiser(model, text.expand(2, -1), hint.expand(2, -1, -1, -1),
                                  mask.expand(2, -1, -1, -1), scale=2.5)
-    cfg = GuidanceConfig.default()
+    cfg = GUIDANCE_PRESETS["default"]
     if not spike_free:
         cfg = cfg.replace(smooth_frames=0.0, bone_weight=0.0, despike_frames=0.0)
     g = SpatialGuidance(cfg, *norms)
@@ -96,9 +97,9 @@ def test_better_rules_beat_plain_gradient_steps(norms):
     mu = torch.randn(1, T, 263) * 0.5
     target, mask = _targets()
     errs = {}
-    for name, cfg in {"official": GuidanceConfig.paper(),
-                      "adam": GuidanceConfig(rule="adam", lr=0.05, lr_decay=0.1),
-                      "lbfgs": GuidanceConfig(rule="lbfgs")}.items():
+    for name, cfg in {"official": GUIDANCE_PRESETS["paper"],
+                      "adam": AdamGuidance(lr=0.05, lr_decay=0.1),
+                      "lbfgs": LbfgsGuidance()}.items():
         g = SpatialGuidance(cfg, *norms)
         errs[name] = float(keyframe_errors(g.decode(g(mu, 5, 1e-4, target, mask, iterations=100)),
                                            target, mask)[mask.any(-1)].mean())
@@ -108,7 +109,7 @@ def test_better_rules_beat_plain_gradient_steps(norms):
 
 
 def test_paper_preset_values():
-    p = GuidanceConfig.paper()
+    p = GUIDANCE_PRESETS["paper"]
     assert (p.rule, p.iters_early, p.iters_late, p.late_threshold) == ("official", 10, 500, 10)
     assert (p.scale, p.min_variance, p.zero_frame0, p.variable, p.tol) == (20.0, 0.01, True, "mu", None)
     assert p.iterations(9) == 500 and p.iterations(10) == 10
@@ -125,7 +126,7 @@ def test_official_step_rule(norms):
     mask[1, 7, 10] = True                 # sample 1: V = 1
     target[mask] = 0.7
     for variance, expect in ((1e-4, 0.01), (0.5, 0.5)):
-        g = SpatialGuidance(GuidanceConfig.paper(), fn, hn)
+        g = SpatialGuidance(GUIDANCE_PRESETS["paper"], fn, hn)
         out = g(mu, 100, variance, target, mask, iterations=1)
         x = mu.clone().requires_grad_(True)
         loss = keyframe_errors(g.decode(x), target, mask).sum()
@@ -136,7 +137,7 @@ def test_official_step_rule(norms):
         assert torch.equal(out[:, 0], mu[:, 0])            # frame 0 untouched
         assert torch.equal(out[..., 67:], mu[..., 67:])    # only features 0..66 move
     # the paper variant: min(Σ, 0.01) and the loss normalised by the number of keys
-    g = SpatialGuidance(GuidanceConfig.paper().replace(rule="paper"), fn, hn)
+    g = SpatialGuidance(GUIDANCE_PRESETS["paper"].with_rule("paper"), fn, hn)
     out = g(mu, 100, 0.5, target, mask, iterations=1)
     x = mu.clone().requires_grad_(True)
     per = keyframe_errors(g.decode(x), target, mask).flatten(1).sum(1) / torch.tensor([5.0, 1.0])
@@ -149,7 +150,7 @@ def test_per_axis_control_moves_only_that_axis(norms):
     fn, hn = norms
     torch.manual_seed(2)
     mu = torch.randn(1, 40, 263) * 0.2
-    g = SpatialGuidance(GuidanceConfig(rule="lbfgs", iters_early=30, zero_frame0=False), fn, hn)
+    g = SpatialGuidance(LbfgsGuidance(iters_early=30, zero_frame0=False), fn, hn)
     before = g.decode(mu)
     target = before.clone()
     target[0, 20:30, 15, 1] -= 0.4     # head 40 cm lower (a low ceiling) ...
@@ -166,7 +167,7 @@ def test_per_axis_control_moves_only_that_axis(norms):
 def test_early_exit_stops(norms):
     fn, hn = norms
     mu = torch.zeros(1, 30, 263)
-    g = SpatialGuidance(GuidanceConfig(rule="adam", iters_early=200, tol=0.02), fn, hn)
+    g = SpatialGuidance(AdamGuidance(iters_early=200, tol=0.02), fn, hn)
     j = g.decode(mu)
     mask = torch.zeros(1, 30, 22, 3, dtype=torch.bool)
     mask[0, 10, 21] = True
@@ -181,16 +182,18 @@ def test_early_exit_stops(norms):
 
 
 def test_no_keyframes_is_a_no_op_and_bad_input(norms):
-    g = SpatialGuidance(GuidanceConfig.paper(), *norms)
+    g = SpatialGuidance(GUIDANCE_PRESETS["paper"], *norms)
     mu = torch.randn(1, 24, 263)
     empty = torch.zeros(1, 24, 22, 3, dtype=torch.bool)
     assert torch.equal(g(mu, 0, 1e-4, torch.zeros(1, 24, 22, 3), empty), mu)
     with pytest.raises(ValueError, match="mask"):
         g(mu, 0, 1e-4, torch.zeros(1, 24, 22, 3), empty.float())
     with pytest.raises(ValueError, match="rule"):
-        GuidanceConfig(rule="sgd")
+        make_guidance("sgd")
     with pytest.raises(ValueError, match="iters_late"):
-        GuidanceConfig(iters_late=-1)
+        AdamGuidance(iters_late=-1)
+    with pytest.raises(ValueError, match="config must be a RuleGuidance"):
+        SpatialGuidance({"rule": "lbfgs"}, *norms)
 
 
 def test_training_guidance(norms):
@@ -202,7 +205,7 @@ def test_training_guidance(norms):
     target = torch.zeros(2, 30, 22, 3)
     target[:, :, 0] = torch.tensor([0.2, 0.9, 0.5])
     hint = hn.normalize(target) * mask
-    g = SpatialGuidance(GuidanceConfig(), fn, hn)
+    g = SpatialGuidance(AdamGuidance(), fn, hn)
     before = keyframe_errors(g.decode(x_t), target, mask).sum()
     out = training_guidance(x_t, torch.tensor([10, 500]), hint, mask, fn, hn)
     after = keyframe_errors(g.decode(out), target, mask).sum()

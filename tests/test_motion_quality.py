@@ -114,11 +114,11 @@ def test_pipeline_reports_teleport_metrics_and_cleanup(tiny_pipe):
 def test_rigid_polish_makes_bones_rigid_and_keeps_keyframes():
     """The polish step on a random network's motion: bone CV falls below the 2 % target while the
     keyframes stay met (within 1 cm of where guidance left them)."""
-    from omni.guidance import GuidanceConfig, SpatialGuidance, keyframe_errors
+    from omni.guidance import GUIDANCE_PRESETS, SpatialGuidance, keyframe_errors
     from omni.pipeline import default_norms
 
     fn, hn = default_norms()
-    g = SpatialGuidance(GuidanceConfig.default(), fn, hn)
+    g = SpatialGuidance(GUIDANCE_PRESETS["default"], fn, hn)
     x0 = torch.randn(1, 60, 263, generator=torch.Generator().manual_seed(0)) * 0.3
     joints = g.decode(x0)
     target = joints.detach().clone()
@@ -130,4 +130,4 @@ def test_rigid_polish_makes_bones_rigid_and_keeps_keyframes():
     assert before > 0.05 and bone_length_cv(after_joints.detach().numpy())[0] < 0.02
     assert float(keyframe_errors(after_joints, target, mask).max()) < 0.01
     assert torch.equal(out[..., 67:], x0[..., 67:])  # only the decoded features move
-    assert torch.equal(SpatialGuidance(GuidanceConfig.paper(), fn, hn).polish(x0, target, mask), x0)
+    assert torch.equal(SpatialGuidance(GUIDANCE_PRESETS["paper"], fn, hn).polish(x0, target, mask), x0)

@@ -131,3 +131,33 @@ def test_generate_batch(pipe):
     assert err.max() < 0.05
     with pytest.raises(ValueError, match="hint"):
         pipe.generate_batch(["walk"], hint, mask)
+
+
+def test_a_sample_does_not_depend_on_its_batch_mates(pipe):
+    """Same seed, same motion whatever num_samples is: variation i is the single run with seed + i
+    (per-sample noise, one L-BFGS problem and one polish per sample)."""
+    kw = dict(control=CONTROL, preset="fast", steps=6)
+    one = pipe.generate("a person walks forward", seed=5, num_samples=1, **kw)
+    three = pipe.generate("a person walks forward", seed=5, num_samples=3, **kw)
+    third = pipe.generate("a person walks forward", seed=7, num_samples=1, **kw)
+    # bit for bit: L-BFGS turns a 1e-7 rounding difference into millimetres, so "close" would hide
+    # a batched computation
+    assert np.array_equal(three.joints[0], one.joints[0])
+    assert np.array_equal(three.joints[2], third.joints[0])
+    assert not np.allclose(three.joints[0], three.joints[1], atol=1e-2)   # the variations differ
+    assert three.settings["sample_seeds"] == [5, 6, 7]
+    for m1, m3 in zip(one.metrics, three.metrics):
+        assert m1["max_error_m"] == m3["max_error_m"]
+
+
+def test_generate_batch_sample_does_not_depend_on_its_batch_mates(pipe):
+    target = torch.zeros(3, 40, 22, 3)
+    mask = torch.zeros(3, 40, 22, 3, dtype=torch.bool)
+    target[:, [10, 30], 0] = torch.tensor([0.2, 0.9, 0.8])
+    mask[:, [10, 30], 0] = True
+    mask[2] = False   # a batch-mate with no keyframes at all
+    hint = pipe.hint_norm.normalize(target) * mask
+    kw = dict(seed=2, preset="fast", steps=5)
+    alone = pipe.generate_batch(["walk"], hint[:1], mask[:1], **kw)
+    batch = pipe.generate_batch(["walk", "jump", "wave"], hint, mask, **kw)
+    assert torch.equal(batch[0], alone[0])

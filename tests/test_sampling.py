@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from omni.guidance import (RULE_CONFIGS, AdamGuidance, GuidanceConfig, LbfgsGuidance, OfficialGuidance,
-                           RuleGuidance, SpatialGuidance, rule_guidance)
+from omni.guidance import (GUIDANCE_PRESETS, RULE_CONFIGS, AdamGuidance, LbfgsGuidance, OfficialGuidance,
+                           RuleGuidance, SpatialGuidance, make_guidance)
 from omni.pipeline import PRESETS, default_norms
 from omni.sampling import SAMPLING_PRESETS, SamplingConfig
 
@@ -24,9 +24,9 @@ def test_presets_are_typed_and_paper_is_the_official_method() -> None:
     paper = PRESETS["paper"]
     assert (paper.steps, paper.sampler, paper.cfg_scale, paper.init, paper.realism) == (1000, "ddpm", 2.5, "noise", True)
     assert type(paper.guidance) is OfficialGuidance
-    # the engine's config of each preset is exactly the one the guidance tests pin down
+    # the engine reads each preset's typed guidance itself (one declaration, no flat copy)
     for name in PRESETS:
-        assert PRESETS[name].guidance_config() == GuidanceConfig.preset(name), name
+        assert PRESETS[name].guidance is GUIDANCE_PRESETS[name], name
     assert type(PRESETS["default"].guidance) is type(PRESETS["fast"].guidance) is LbfgsGuidance
     assert (PRESETS["default"].steps, PRESETS["fast"].steps) == (50, 20)
 
@@ -38,10 +38,18 @@ def test_a_config_refuses_what_its_rule_ignores() -> None:
         OfficialGuidance(smooth_frames=2.0)
     with pytest.raises(ValueError, match="lr: the 'lbfgs' guidance rule does not read it"):
         PRESETS["default"].guidance.replace(lr=0.1)
-    with pytest.raises(ValueError, match="GuidanceConfig.lr: the 'lbfgs' rule does not read it"):
-        GuidanceConfig(rule="lbfgs", lr=0.2)                    # the flat engine config refuses it too
-    with pytest.raises(ValueError, match="GuidanceConfig.scale: the 'adam' rule does not read it"):
-        GuidanceConfig(rule="adam", scale=5.0)
+    with pytest.raises(ValueError, match=r"lr: the 'lbfgs' rule does not read it \(only adam, normalized do\)"):
+        make_guidance("lbfgs", lr=0.2)                          # flat settings (a JSON object) too
+    with pytest.raises(ValueError, match="scale: the 'adam' rule does not read it"):
+        make_guidance("adam", scale=5.0)
+    with pytest.raises(ValueError, match="warp: unknown guidance setting"):
+        make_guidance("adam", warp=5.0)
+    with pytest.raises(ValueError, match="rule: must be one of"):
+        make_guidance("sgd")
+    with pytest.raises(ValueError, match="AdamGuidance.lr must be a positive number"):
+        AdamGuidance(lr=0.0)                                    # issue 10 defect 1's message, named
+    with pytest.raises(ValueError, match="LbfgsGuidance.iters_late must be a non-negative int"):
+        LbfgsGuidance(iters_late=-1)
     default = PRESETS["default"]
     for overrides, message in [
         ({"guidance_lr": 0.1}, "guidance_lr: the 'lbfgs' guidance rule does not read lr"),
@@ -73,7 +81,9 @@ def test_overrides_make_a_new_validated_config() -> None:
     adam = PRESETS["fast"].with_overrides(guidance={"rule": "adam", "lr": 0.02})
     assert isinstance(adam.guidance, AdamGuidance) and adam.guidance.lr == 0.02
     assert PRESETS["fast"].with_overrides(guidance="none").guidance is None
-    assert rule_guidance(GuidanceConfig.paper()).to_config() == GuidanceConfig.paper()
+    assert make_guidance(**GUIDANCE_PRESETS["paper"].to_dict()) == GUIDANCE_PRESETS["paper"]
+    with pytest.raises(ValueError, match="smooth_frames: the 'official' guidance rule does not read it"):
+        GUIDANCE_PRESETS["default"].with_rule("official")       # a switch never drops a setting
 
 
 # Each rule's own fields, a changed value, and the rule's base config for the check below.
@@ -93,7 +103,7 @@ COMMON = {"iters_early": 1, "iters_late": 2, "late_threshold": 8, "zero_frame0":
 
 def _guided(cfg: RuleGuidance, norms, mu, target, mask) -> torch.Tensor:
     """μ guided at a late step (t = 2) and an early one (t = 7), side by side."""
-    g = SpatialGuidance(cfg.to_config(), *norms)
+    g = SpatialGuidance(cfg, *norms)
     return torch.cat([g(mu, t, 1e-3, target, mask) for t in (2, 7)])
 
 

@@ -125,7 +125,7 @@ def render_prompt_cell(presets: list[Preset], engine: Engine) -> PromptCell:
                            elem_id="omni-length", min_width=200)
         seed = gr.Number(value=0, precision=0, minimum=0, label="Seed", elem_id="omni-seed", min_width=100)
         num = gr.Slider(1, MAX_VARIATIONS, value=1, step=1, label="Variations", elem_id="omni-variations",
-                        min_width=160)
+                        min_width=160, info="variation i is the run with seed + i − 1 on its own")
         preset = gr.Radio(list(PRESETS), value="fast", label="Quality preset", elem_id="omni-preset", min_width=220)
     cleanup = gr.Checkbox(value=True, label="Foot-contact cleanup (lock planted feet, keep controlled joints on target)",
                           visible=engine.supports_foot_cleanup, elem_id="omni-foot-cleanup")

@@ -332,8 +332,10 @@ def to_markdown(result: dict[str, Any], title: str = "Evaluation") -> str:
         lines.append("Settings: " + ", ".join(f"{k}={v}" for k, v in extra.items() if not isinstance(v, dict)))
     g = extra.get("guidance")
     if isinstance(g, dict):
+        own = "".join(f", {k} {v}" for k, v in g.items()   # the rule's own settings (lr, scale, smoothing…)
+                      if k not in ("rule", "iters_early", "iters_late", "late_threshold", "tol", "variable"))
         lines.append(f"Spatial guidance: rule {g['rule']}, K_e {g['iters_early']}, K_l {g['iters_late']}, "
-                     f"T_s {g['late_threshold']}, lr {g['lr']}, tol {g['tol']}, on {g['variable']}.")
+                     f"T_s {g['late_threshold']}, tol {g['tol']}, on {g['variable']}{own}.")
     if result["average"] and "sec_per_sample" in result["average"]:
         lines.append(f"Generation: {result['average']['sec_per_sample']:.3f} s per sample (batched, "
                      f"batch {cfg['batch_size']}).")
