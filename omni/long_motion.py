@@ -13,9 +13,12 @@ Timeline JSON (validated like a control spec; every error names its field)::
 
     {"segments": [{"prompt": str (≤ 500 chars), "seconds": s | "frames": n | "end": s,
                    "start": s (optional: must equal the previous segment's end),
-                   "control": {"joints": ..., "constraints": ...} (optional, times local to the segment),
+                   "control": {"joints": ..., "constraints": ..., "contacts": ...} (optional, times local
+                               to the segment),
                    "probe": action label (optional, omni.eval.probes: checked on the segment)}, ...],
-     "joints": {...}, "constraints": [...]   # optional, global time (as omni.control / omni.constraints)
+     "joints": {...}, "constraints": [...],  # optional, global time (as omni.control / omni.constraints)
+     "contacts": [...],                      # optional, global time (omni.scene_contacts: sit / stand /
+                                             # touch on the scene's surfaces; generate_long needs a scene)
      "overlap_seconds": 1.0, "continuity": "all" | "controllable" | "pelvis"}   # optional
 
 Segments are contiguous, at least ``MIN_SEGMENT_FRAMES`` long, ``MAX_TOTAL_FRAMES`` (60 s) in all.
@@ -35,7 +38,9 @@ frames are its least reliable, and the next window starts from them); keyframes 
 lookahead already steer it. The timeline's keyframes are moved into each window's frame (a
 keyframe on only one of x / z cannot be rotated into a single axis and becomes an equality
 constraint in the world); constraints and scenes are evaluated in the world through the same
-transform. Over the overlap the new window is cross-faded in (smoothstep weights), and a light
+transform. A contact becomes keyframes on the scene's surfaces when the run starts, and the windows
+that hold its keyframes run with the guidance its kind needs (``omni.scene_contacts.contact_guidance``,
+the settings of the scene presets). Over the overlap the new window is cross-faded in (smoothstep weights), and a light
 low-pass (``seam_sigma``) is blended in around each join, away from keyframes: where the keyed
 overlap ends the window leaves a kink that the model damps out over a few frames.
 """
@@ -79,7 +84,8 @@ CONTINUITY_JOINTS: dict[str, tuple[int, ...]] = {
 }
 SEAM_RADIUS: int = 10                      # frames either side of a join
 SEAM_TARGET: float = 1.3                   # seam / inside ratio the issue asks for
-_TOP_KEYS = ("segments", "joints", "constraints", "overlap_seconds", "continuity", "meta")
+_TOP_KEYS = ("segments", "joints", "constraints", "contacts", "overlap_seconds", "continuity", "meta")
+_CONTROL_KEYS = ("joints", "constraints", "contacts")
 _SEGMENT_KEYS = ("prompt", "seconds", "frames", "start", "end", "control", "probe")
 
 
@@ -99,13 +105,15 @@ class Segment:
 
 @dataclass(frozen=True)
 class Timeline:
-    """Validated timeline: segments, global keyframes (joint → keyframes, global frames) and
-    global constraints (segment controls already shifted into global time)."""
+    """Validated timeline: segments, global keyframes (joint → keyframes, global frames), global
+    constraints and contacts (``omni.scene_contacts.parse_contacts`` rows, global frames; segment
+    controls already shifted into global time)."""
     segments: tuple[Segment, ...]
     joints: Mapping[str, tuple[Keyframe, ...]] = field(default_factory=dict)
     constraints: tuple[Constraint, ...] = ()
     overlap: int = DEFAULT_OVERLAP_FRAMES
     continuity: str = DEFAULT_CONTINUITY
+    contacts: tuple[Mapping[str, Any], ...] = ()
 
     @property
     def total_frames(self) -> int:
@@ -133,7 +141,35 @@ class Timeline:
                                "overlap_seconds": self.overlap / sk.FPS, "continuity": self.continuity}
         if self.constraints:
             out["constraints"] = [c.to_json() for c in self.constraints]
+        if self.contacts:
+            out["contacts"] = [{k: v for k, v in c.items() if v is not None} for c in self.contacts]
         return out
+
+    def with_contact_keys(self, scene: Any) -> tuple["Timeline", list[tuple[str, int, int]]]:
+        """The timeline with its contacts placed on ``scene``'s surfaces as keyframes, and each
+        contact's ``(type, first keyed frame, last keyed frame)`` (a sit's descent included).
+        ValueError naming the contact (nothing to sit on there, a frame keyed twice)."""
+        from omni.scene_contacts import contact_keyframes
+
+        if not self.contacts:
+            return self, []
+        if scene is None:
+            raise ValueError("contacts: a contact needs a scene (its surfaces place the keyframes)")
+        joints = {name: {k.frame: k for k in kfs} for name, kfs in self.joints.items()}
+        spans = []
+        for i, c in enumerate(self.contacts):
+            keys = contact_keyframes(scene, [c], self.total_frames, where=f"contacts[{i}]")
+            frames = [row[0] for rows in keys.values() for row in rows]
+            spans.append((c["type"], min(frames), max(frames)))
+            for name, rows in keys.items():
+                slot = joints.setdefault(name, {})
+                for f, x, y, z in rows:
+                    if f in slot:
+                        raise ValueError(f"contacts[{i}]: {name} frame {f} is already keyed (by the timeline's "
+                                         f"keyframes or an earlier contact)")
+                    slot[f] = Keyframe(frame=f, x=x, y=y, z=z)
+        keyed = {name: tuple(slot[f] for f in sorted(slot)) for name, slot in joints.items()}
+        return replace(self, joints=keyed), spans
 
     def targets(self) -> tuple[np.ndarray, np.ndarray]:
         """Global ``(target [T, 22, 3] metres, mask [T, 22, 3] bool)``."""
@@ -273,6 +309,7 @@ def _parse(obj: Any) -> tuple[Timeline | None, list[str]]:
     joints = {name: {k.frame: (k, f"joints.{name}") for k in kfs}
               for name, kfs in parse_joints(data.get("joints", {}), n, errors).items()}
     constraints = list(_constraints_of(data.get("constraints"), n, "constraints", errors))
+    contacts = list(_contacts_of(data.get("contacts"), n, "contacts", errors))
     labels = [f"constraints[{i}]" for i in range(len(constraints))]
     for i, control in controls:
         if control is None:
@@ -281,9 +318,11 @@ def _parse(obj: Any) -> tuple[Timeline | None, list[str]]:
         if not isinstance(control, Mapping):
             errors.append(f"{where}: must be an object with joints and / or constraints")
             continue
-        extra = [k for k in control if k not in ("joints", "constraints")]
+        extra = [k for k in control if k not in _CONTROL_KEYS]
         if extra:
-            errors.append(f"{where}: unknown field(s) {', '.join(extra)}; expected joints, constraints")
+            errors.append(f"{where}: unknown field(s) {', '.join(map(str, extra))}; expected {', '.join(_CONTROL_KEYS)}")
+        for c in _contacts_of(control.get("contacts"), seg.frames, f"{where}.contacts", errors):
+            contacts.append({**c, "frames": [c["frames"][0] + seg.start, c["frames"][1] + seg.start]})
         for name, kfs in parse_joints(control.get("joints", {}), seg.frames, errors, f"{where}.joints").items():
             slot = joints.setdefault(name, {})
             for k in kfs:
@@ -306,11 +345,23 @@ def _parse(obj: Any) -> tuple[Timeline | None, list[str]]:
     if errors:
         return None, errors
     return Timeline(segments=tuple(segments), joints=keyed, constraints=tuple(constraints), overlap=overlap,
-                    continuity=continuity), []
+                    continuity=continuity, contacts=tuple(contacts)), []
 
 
 def _constraints_of(raw: Any, n: int, where: str, errors: list[str]) -> tuple[Constraint, ...]:
     return () if raw is None else parse_constraints(raw, n, errors, where)
+
+
+def _contacts_of(raw: Any, n: int, where: str, errors: list[str]) -> list[dict[str, Any]]:
+    from omni.scene_contacts import parse_contacts
+
+    if raw is None:
+        return []
+    try:
+        return parse_contacts(raw, n, where)
+    except ValueError as err:
+        errors.append(str(err))
+        return []
 
 
 def validate_timeline(obj: Any) -> list[str]:
@@ -458,7 +509,9 @@ def generate_long(pipe: Any, timeline: Any, *, seed: int = 0, preset: str = "fas
     """Generate the whole ``timeline`` (a :class:`Timeline`, dict, JSON or path) as one motion.
 
     ``pipe``: an :class:`omni.pipeline.OmniControlPipeline` (its ``generate`` is the engine);
-    ``scene``: an :class:`omni.scene.Scene` for ``no_penetration`` constraints; ``constraints``:
+    ``scene``: an :class:`omni.scene.Scene` for ``no_penetration`` constraints and the timeline's
+    contacts (placed on its surfaces; the windows holding a contact's keyframes get the guidance
+    its kind needs, :func:`omni.scene_contacts.contact_guidance`); ``constraints``:
     more constraints in global time; ``overlap`` (frames) / ``continuity`` override the
     timeline's; ``progress(step, total, preview (1, T_so_far, 22, 3))`` runs once per denoising
     step over the whole run (``False`` cancels); ``should_stop`` as for ``generate``;
@@ -471,11 +524,11 @@ def generate_long(pipe: Any, timeline: Any, *, seed: int = 0, preset: str = "fas
     if overlap is not None:
         if isinstance(overlap, bool) or not isinstance(overlap, int) or not MIN_OVERLAP_FRAMES <= overlap <= MAX_OVERLAP_FRAMES:
             raise ValueError(f"overlap: must be {MIN_OVERLAP_FRAMES}..{MAX_OVERLAP_FRAMES} frames, got {overlap!r}")
-        tl = Timeline(tl.segments, tl.joints, tl.constraints, overlap, tl.continuity)
+        tl = replace(tl, overlap=overlap)
     if continuity is not None:
         if continuity not in CONTINUITY_JOINTS:
             raise ValueError(f"continuity: must be one of {', '.join(CONTINUITY_JOINTS)}, got {continuity!r}")
-        tl = Timeline(tl.segments, tl.joints, tl.constraints, tl.overlap, continuity)
+        tl = replace(tl, continuity=continuity)
     if progress is not None and not callable(progress):
         raise ValueError("progress: must be callable(step, total, preview_joints) or None")
     if isinstance(keyed_share, bool) or not isinstance(keyed_share, (int, float)) or not 0 < keyed_share <= 1:
@@ -487,6 +540,9 @@ def generate_long(pipe: Any, timeline: Any, *, seed: int = 0, preset: str = "fas
     if "num_samples" in overrides or "length" in overrides or "control" in overrides:
         raise ValueError("num_samples / length / control: a timeline makes one motion; its segments set the "
                          "length and its joints / constraints the control")
+    from omni.scene_contacts import contact_guidance
+
+    tl, contact_spans = tl.with_contact_keys(scene)
     n = tl.total_frames
     extra = coerce_constraints(constraints, n) if constraints is not None else ()
     cset = ConstraintSet.gather(list(tl.constraints) + list(extra), scene=scene) if (tl.constraints or extra) else None
@@ -523,7 +579,9 @@ def generate_long(pipe: Any, timeline: Any, *, seed: int = 0, preset: str = "fas
             so_far = np.concatenate([motion[:_w.start], _tf.apply(preview[0][:_w.length])], 0)[None].astype(np.float32)
             return progress(state["done"] + step, state["total"], so_far)
 
-        options = dict(overrides)
+        kinds = [kind for kind, a, b in contact_spans if a < w.end + lookahead and b >= w.start]
+        guidance = contact_guidance(kinds, preset)
+        options = {**guidance, **overrides}     # a sit / stand in this window: the scene presets' guidance
         preset_init = SAMPLING_PRESETS[preset].init if preset in SAMPLING_PRESETS else None  # generate() names a bad preset
         if w.overlap and options.get("init", preset_init) != "noise":
             # a continuation's overlap keys say where the motion has been, not what to do next:
@@ -546,7 +604,7 @@ def generate_long(pipe: Any, timeline: Any, *, seed: int = 0, preset: str = "fas
             motion[w.start:w.new] = (1.0 - a) * old + a * world[:w.overlap]
         motion[w.new:w.end] = world[w.overlap:]
         per_window.append({"window": wi, "frames": [w.start, w.end], "new": w.new, "segment": w.segment,
-                           "overlap_error_m": overlap_error,
+                           "overlap_error_m": overlap_error, "contact_guidance": guidance,
                            "guidance_iterations": res.settings.get("guidance_iterations", 0),
                            "seconds": res.settings.get("timing", {}).get("total_s")})
     joins = [w.new for w in windows if w.overlap]
@@ -567,6 +625,7 @@ def generate_long(pipe: Any, timeline: Any, *, seed: int = 0, preset: str = "fas
                 "continuity": tl.continuity, "windows": per_window, "length": n,
                 "timing": {"total_s": round(time.perf_counter() - t0, 3)},
                 **({"scene": getattr(scene, "name", "scene")} if scene is not None else {}),
+                **({"contacts": [dict(c) for c in tl.contacts]} if tl.contacts else {}),
                 **({"constraints": cset.to_json()} if cset is not None else {})}
     return LongMotionResult(joints=joints, timeline=tl, windows=windows, target=target, target_mask=mask,
                             keyframe_errors=kf_errors, metrics=metrics, constraint_report=report, seams=seams,

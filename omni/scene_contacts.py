@@ -13,7 +13,9 @@
 
 Each returns control ``"joints"`` entries (``{joint: [[frame, x, y, z], ...]}``) held over a
 frame range; :func:`contact_keyframes` turns the ``"contacts"`` list of a scene preset
-(:mod:`omni.scene_presets`) into them, validating every field.
+(:mod:`omni.scene_presets`) or a timeline (:mod:`omni.long_motion`) into them, validating every
+field (:func:`parse_contacts` validates one without a scene), and :func:`contact_guidance` gives
+the guidance settings its kinds need (:data:`CONTACT_GUIDANCE`, the one place they are set).
 
 Offsets (metres): the official demo keys the pelvis at 0.58 m over a standard 0.45 m seat
 (0.13 m); the foot joints of our real clips reach y ≈ 0.001 m when planted (5th percentile), so a
@@ -23,14 +25,15 @@ palm's contact surface.
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
 from omni.motion.skeleton import FPS, JOINT_NAMES, joint_index
 
-__all__ = ["sit_on", "stand_on", "touch", "contact_keyframes", "hold_frames", "SIT_PELVIS_OFFSET",
-           "SIT_DESCENT_SECONDS", "STAND_FOOT_OFFSET", "TOUCH_OFFSET", "CONTACT_TYPES"]
+__all__ = ["sit_on", "stand_on", "touch", "contact_keyframes", "parse_contacts", "contact_guidance", "hold_frames",
+           "SIT_PELVIS_OFFSET", "SIT_DESCENT_SECONDS", "STAND_FOOT_OFFSET", "TOUCH_OFFSET", "CONTACT_TYPES",
+           "CONTACT_GUIDANCE"]
 
 SIT_PELVIS_OFFSET: float = 0.13
 SIT_KNEE_FORWARD: float = 0.38     # seated knees: a thigh's length forward of the pelvis,
@@ -48,6 +51,21 @@ STAND_PELVIS_HEIGHT: float = 0.95  # median pelvis height of our real clips (300
 STAND_FOOT_OFFSET: float = 0.02
 TOUCH_OFFSET: float = 0.04
 CONTACT_TYPES: tuple[str, ...] = ("sit", "stand", "touch")
+# The guidance a contact needs (``generate`` overrides; measured on the scene presets with
+# benchmarks/scene_constraints.py, which take theirs from here, as do the studio's scene card and
+# the timeline). The guidance's early exit watches keyframes and constraint hinges, not bones, so a
+# body keyed into a pose the walking prior does not make is met by stretching the unkeyed bones:
+# * sit: bone weight 30 (the spine between the keyed head height and the lowered pelvis), 400
+#   iterations on the last step and polish smoothness 1.0 on the keyed joints (the chair preset:
+#   pelvis sinking ~0.5 m/s instead of 1.1 m/s, knees ~80 degrees, feet no longer walking in the
+#   air; a studio sit with the defaults: contact error ~14 cm, bone CV ~19 %);
+# * stand (a foot on a tread): bone weight 30 (stairs: bone CV 17 -> 3-6 %, contact 11 -> 3 cm);
+# * touch: the defaults (the armrest preset meets its wrist within 1.3 cm with them).
+CONTACT_GUIDANCE: dict[str, dict[str, float | int]] = {
+    "sit": {"guidance_iters_late": 400, "guidance_bone_weight": 30.0, "guidance_polish_accel": 1.0},
+    "stand": {"guidance_bone_weight": 30.0},
+    "touch": {},
+}
 _KEYS = ("type", "at", "frames", "time", "every", "joint", "facing_deg", "descent_s")
 
 
@@ -173,26 +191,22 @@ def _num(v: Any, where: str) -> float:
     return float(v)
 
 
-def contact_keyframes(scene: Any, contacts: Any, length: int, where: str = "contacts"
-                      ) -> dict[str, list[list[float]]]:
-    """The ``"contacts"`` list → control ``"joints"`` (one keyframe list per joint, frames sorted).
-
-    Contact: ``{"type": "sit" | "stand" | "touch", "at": [x, z] | [x, y, z] (touch),
-    "frames": [first, last] | "time": [s0, s1], "every": 2, "joint": (stand / touch),
-    "facing_deg": (sit), "descent_s": (sit, default ``SIT_DESCENT_SECONDS``)}``: a sit's frames
-    are the seated ones, its descent comes before them. ValueError naming the field
-    (``contacts[1].at: ...``).
-    """
+def parse_contacts(contacts: Any, length: int, where: str = "contacts") -> list[dict[str, Any]]:
+    """Validate the ``"contacts"`` list of a motion of ``length`` frames without a scene (the
+    surfaces are found by :func:`contact_keyframes`): every contact as ``{"type", "at", "frames":
+    [first, last], "every"}`` plus its ``"joint"`` (stand / touch) or ``"facing_deg"`` and
+    ``"descent_s"`` (sit), times turned into frames. ValueError naming the field
+    (``contacts[1].at: ...``)."""
     if not isinstance(contacts, Sequence) or isinstance(contacts, str):
         raise ValueError(f"{where}: must be a list of contacts")
-    merged: dict[str, dict[int, list[float]]] = {}
+    out = []
     for i, c in enumerate(contacts):
         at_ = f"{where}[{i}]"
         if not isinstance(c, Mapping):
             raise ValueError(f"{at_}: a contact must be an object")
         unknown = [k for k in c if k not in _KEYS]
         if unknown:
-            raise ValueError(f"{at_}: unknown field(s) {', '.join(unknown)}; expected {', '.join(_KEYS)}")
+            raise ValueError(f"{at_}: unknown field(s) {', '.join(map(str, unknown))}; expected {', '.join(_KEYS)}")
         kind = c.get("type")
         if kind not in CONTACT_TYPES:
             raise ValueError(f"{at_}.type: must be one of {', '.join(CONTACT_TYPES)}, got {kind!r}")
@@ -213,20 +227,50 @@ def contact_keyframes(scene: Any, contacts: Any, length: int, where: str = "cont
         every = c.get("every", 2)
         if isinstance(every, bool) or not isinstance(every, int) or not 1 <= every <= 60:
             raise ValueError(f"{at_}.every: must be a whole number of frames in 1..60, got {every!r}")
-        frames = hold_frames(first, last, every)
-        descent = c.get("descent_s", SIT_DESCENT_SECONDS)
-        if kind != "sit" and "descent_s" in c:
-            raise ValueError(f"{at_}.descent_s: only a sit has a descent")
-        if isinstance(descent, bool) or not isinstance(descent, (int, float)) or not 0 <= descent <= 5:
-            raise ValueError(f"{at_}.descent_s: must be 0..5 seconds, got {descent!r}")
+        row: dict[str, Any] = {"type": kind, "at": point, "frames": [first, last], "every": every}
+        if kind == "sit":
+            if "joint" in c:
+                raise ValueError(f"{at_}.joint: a sit keys the pelvis, knees, hips, feet and head")
+            descent = c.get("descent_s", SIT_DESCENT_SECONDS)
+            if isinstance(descent, bool) or not isinstance(descent, (int, float)) or not 0 <= descent <= 5:
+                raise ValueError(f"{at_}.descent_s: must be 0..5 seconds, got {descent!r}")
+            row["descent_s"] = float(descent)
+            row["facing_deg"] = None if c.get("facing_deg") is None else _num(c["facing_deg"], f"{at_}.facing_deg")
+        else:
+            for key in ("descent_s", "facing_deg"):
+                if key in c:
+                    raise ValueError(f"{at_}.{key}: only a sit has a {'descent' if key == 'descent_s' else 'facing'}")
+            try:
+                row["joint"] = JOINT_NAMES[joint_index(c.get("joint", "left_foot" if kind == "stand" else "right_wrist"))]
+            except ValueError as err:
+                raise ValueError(f"{at_}.joint: {err}") from None
+        out.append(row)
+    return out
+
+
+def contact_keyframes(scene: Any, contacts: Any, length: int, where: str = "contacts"
+                      ) -> dict[str, list[list[float]]]:
+    """The ``"contacts"`` list → control ``"joints"`` (one keyframe list per joint, frames sorted).
+
+    Contact: ``{"type": "sit" | "stand" | "touch", "at": [x, z] | [x, y, z] (touch),
+    "frames": [first, last] | "time": [s0, s1], "every": 2, "joint": (stand / touch),
+    "facing_deg": (sit), "descent_s": (sit, default ``SIT_DESCENT_SECONDS``)}``: a sit's frames
+    are the seated ones, its descent comes before them. ValueError naming the field
+    (``contacts[1].at: ...``), as :func:`parse_contacts`, or the contact (nothing to sit on).
+    """
+    merged: dict[str, dict[int, list[float]]] = {}
+    for i, c in enumerate(parse_contacts(contacts, length, where)):
+        at_ = f"{where}[{i}]"
+        frames = hold_frames(c["frames"][0], c["frames"][1], c["every"])
+        point = c["at"]
         try:
-            if kind == "sit":
-                facing = None if c.get("facing_deg") is None else _num(c["facing_deg"], f"{at_}.facing_deg")
-                keys = sit_on(scene, point[0], point[1], frames, facing, int(round(descent * FPS)), every)
-            elif kind == "stand":
-                keys = stand_on(scene, point[0], point[1], frames, c.get("joint", "left_foot"))
+            if c["type"] == "sit":
+                keys = sit_on(scene, point[0], point[1], frames, c["facing_deg"], int(round(c["descent_s"] * FPS)),
+                              c["every"])
+            elif c["type"] == "stand":
+                keys = stand_on(scene, point[0], point[1], frames, c["joint"])
             else:
-                keys = touch(scene, point, frames, c.get("joint", "right_wrist"))
+                keys = touch(scene, point, frames, c["joint"])
         except ValueError as err:
             raise ValueError(f"{at_}: {err}") from None
         for name, rows in keys.items():
@@ -236,3 +280,25 @@ def contact_keyframes(scene: Any, contacts: Any, length: int, where: str = "cont
                     raise ValueError(f"{at_}: {name} frame {row[0]} is already keyed by an earlier contact")
                 slot[row[0]] = row
     return {name: [slot[f] for f in sorted(slot)] for name, slot in merged.items()}
+
+
+def contact_guidance(kinds: Iterable[str], preset: str | None = None) -> dict[str, float | int]:
+    """The ``generate`` guidance overrides a motion with contacts of these ``kinds`` needs: the
+    :data:`CONTACT_GUIDANCE` of each kind, the larger value where two kinds set the same one.
+
+    With a sampling ``preset`` named: none when its guidance rule does not take them all (the
+    ``paper`` preset's official rule has no bone term and stays the official method exactly)."""
+    out: dict[str, float | int] = {}
+    for kind in kinds:
+        if kind not in CONTACT_GUIDANCE:
+            raise ValueError(f"contact type: must be one of {', '.join(CONTACT_TYPES)}, got {kind!r}")
+        for key, value in CONTACT_GUIDANCE[kind].items():
+            out[key] = max(out.get(key, value), value)
+    if out and preset is not None:
+        from omni.sampling import SAMPLING_PRESETS
+
+        try:
+            SAMPLING_PRESETS[preset].with_overrides(**out)
+        except (KeyError, ValueError):   # a preset generate() refuses anyway, or a rule without these fields
+            return {}
+    return out

@@ -8,10 +8,12 @@ One JSON per preset in ``examples/scenes/`` beside the scene GLBs it names::
      "contacts": [{"type": "sit", "at": [1.0, 1.2], "frames": [100, 195], "facing_deg": -140}],
      "control": {"joints": {...}, "constraints": [{"type": "no_penetration", ...}]},   # optional
      "settings": {"length_seconds": 9.8, "seed": 10, "preset": "fast",
-                  "overrides": {"guidance_iters_late": 400}}}          # optional generate() options
+                  "overrides": {"guidance_bone_weight": 30.0}}}        # optional generate() options
 
-``contacts`` become keyframes on the mesh's own surfaces (:mod:`omni.scene_contacts`); the
-``control`` adds keyframes and constraints (:mod:`omni.constraints`) as usual. ``generate``
+``contacts`` become keyframes on the mesh's own surfaces (:mod:`omni.scene_contacts`) and bring
+the guidance their kinds need (``omni.scene_contacts.CONTACT_GUIDANCE``: a sit, a foot on a
+tread), the same settings a contact made in the studio gets; ``overrides`` add to them and win.
+The ``control`` adds keyframes and constraints (:mod:`omni.constraints`) as usual. ``generate``
 runs it; ``scene_terms=False`` drops the scene constraints (``no_penetration``) and keeps the
 rest, which is how ``benchmarks/scene_constraints.py`` measures what they do.
 """
@@ -74,12 +76,22 @@ class ScenePreset:
         except ValueError as err:
             raise ValueError(f"{self.name}: {err}") from None
 
+    def guidance_overrides(self, preset: str | None = None) -> dict[str, Any]:
+        """``generate`` overrides of the preset run with the sampling ``preset`` (default its own):
+        the guidance its contacts need (:func:`omni.scene_contacts.contact_guidance`), then its own
+        ``overrides``."""
+        from omni.scene_contacts import contact_guidance
+
+        kinds = [c.get("type") for c in self.contacts]
+        return {**contact_guidance(kinds, preset or self.preset), **(self.overrides or {})}
+
     def generate(self, pipe: Any, scene: Any = None, scene_terms: bool = True, **kwargs: Any) -> Any:
-        """Run the preset on ``pipe`` (``kwargs`` go to ``generate``: preset, seed, steps...)."""
+        """Run the preset on ``pipe`` (``kwargs`` go to ``generate``: preset, seed, steps... and win
+        over the preset's own settings)."""
         scene = self.scene() if scene is None else scene
         kwargs.setdefault("seed", self.seed)
         kwargs.setdefault("preset", self.preset)
-        for key, value in (self.overrides or {}).items():
+        for key, value in self.guidance_overrides(kwargs["preset"]).items():
             kwargs.setdefault(key, value)
         return pipe.generate(self.prompt, control=self.control_spec(scene, scene_terms),
                              constraints=ConstraintSet((), scene=scene), **kwargs)

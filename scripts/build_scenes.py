@@ -47,14 +47,15 @@ def armrest_point() -> list[float]:
 PRESETS = {
     "chair_sit": {
         "name": "scene_chair_sit", "title": "Walk to the chair and sit (room)",
-        "description": ("The official 'walk to a chair and sit' demo in a real room: the pelvis sits on the armchair's "
-                        "seat (its height read from the mesh) facing out of the chair, no joint enters the furniture."),
+        "description": ("The official 'walk to a chair and sit' demo in a real room: the person stops in front of the "
+                        "armchair, turns out of it and lowers themselves onto the seat over 1.2 s (its height read from "
+                        "the mesh), feet planted, then stays seated; no joint enters the furniture."),
         "scene": "room.glb", "prompt": "a person walks towards a chair, sits down and stays seated",
-        "contacts": [{"type": "sit", "at": [CHAIR["x"], CHAIR["z"]], "frames": [110, 195], "every": 5,
+        # held every frame; the guidance a sit needs comes with the contact (omni.scene_contacts.CONTACT_GUIDANCE)
+        "contacts": [{"type": "sit", "at": [CHAIR["x"], CHAIR["z"]], "frames": [110, 195], "every": 1,
                       "facing_deg": round(CHAIR["yaw_deg"], 2)}],
         "control": {"constraints": SEATED_CLEAR},
-        # a seated pose is far from what the model has seen: the last step needs more iterations
-        "settings": {"length_seconds": 9.8, "seed": 10, "preset": "fast", "overrides": {"guidance_iters_late": 400}}},
+        "settings": {"length_seconds": 9.8, "seed": 10, "preset": "fast"}},
     "armrest": {
         "name": "scene_armrest", "title": "Hand on an armrest (room)",
         "description": ("The official 'hand on an armrest' demo on a real chair: the right wrist rests on the armrest's "
@@ -76,7 +77,8 @@ PRESETS = {
                                                                           "left_collar", "right_collar", "spine3"],
                                      "radius": 0.06},
                                     {"type": "no_penetration", "joints": "all", "radius": 0.03}]},
-        "settings": {"length_seconds": 9.8, "seed": 10, "preset": "fast"}},
+        # the head pushed under the lintel is met by stretching unkeyed bones unless they are weighted
+        "settings": {"length_seconds": 9.8, "seed": 10, "preset": "fast", "overrides": {"guidance_bone_weight": 30.0}}},
     "stairs_up": {
         "name": "scene_stairs_up", "title": "Walk up the stairs (stairs)",
         "description": "Feet on the treads of four 15 cm steps (heights read from the mesh), body clear of the stone.",

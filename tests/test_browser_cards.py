@@ -8,7 +8,7 @@ Playwright, no browser download; with ``CI=true`` a missing chromium fails inste
   working;
 * timeline in a scene: a path drawn in the sketcher stretched over the timeline's global time, a
   scene chosen for the timeline with its keep-out constraint, generated with the constraint's
-  report.
+  report; then a sit contact added at global seconds.
 """
 from __future__ import annotations
 
@@ -101,6 +101,38 @@ def test_scene_upload_top_view_and_bad_file(page, tmp_path) -> None:
     assert not pg.errors, pg.errors
 
 
+def test_scene_card_sit_runs_with_the_presets_guidance(page) -> None:
+    """A sit added from the scene card's contact row runs with the guidance a sit needs (the chair
+    preset's bone weight 30 instead of the default 1), shown in the scene report."""
+    from playwright.sync_api import expect
+
+    pg = page
+    status = pg.locator("#omni-control-status")
+    pg.locator("#omni-clear-keys").click()                     # the page is shared: start from no keyframes
+    expect(status).to_contain_text("text only", timeout=15_000)
+    box = pg.locator("#omni-scene-example input").first
+    box.scroll_into_view_if_needed()
+    box.click()
+    box.press("Control+A")
+    box.press_sequentially("room")
+    box.press("Enter")
+    expect(pg.locator("#omni-scene-info")).to_contain_text("room.glb", timeout=20_000)
+    point = pg.locator("#omni-scene-point textarea, #omni-scene-point input").first
+    point.fill("1.0, 1.2")
+    facing = pg.locator("#omni-scene-facing input").first      # out of the chair, as the preset
+    facing.fill("-140.19")
+    facing.press("Enter")
+    pg.locator("#omni-scene-add").click()
+    expect(status).to_contain_text("sit at (1, 1.2)", timeout=15_000)
+    pg.locator("#omni-scene-run").click()
+    report = pg.locator("#omni-scene-report")
+    expect(report).to_contain_text("In room", timeout=180_000)
+    expect(report).to_contain_text("guidance: bone weight 30")
+    pg.locator("#omni-clear-keys").click()
+    expect(status).to_contain_text("text only", timeout=15_000)
+    assert not pg.errors, pg.errors
+
+
 def test_timeline_sketch_in_global_time_and_scene(page) -> None:
     import re
 
@@ -141,4 +173,10 @@ def test_timeline_sketch_in_global_time_and_scene(page) -> None:
     expect(report).to_contain_text("constraint 0 (no_penetration)", timeout=180_000)
     expect(report).to_contain_text("keyframes: 8")
     expect(pg.locator("#omni-timeline-progress")).to_contain_text("done", timeout=10_000)
+    # a sit on the room's chair at global seconds goes into the JSON's contacts
+    point = pg.locator("#omni-timeline-contact-point textarea, #omni-timeline-contact-point input").first
+    point.fill("1.0, 1.2")
+    pg.locator("#omni-timeline-add-contact").click()
+    expect(status).to_contain_text("1 contact(s)", timeout=10_000)
+    assert '"contacts"' in pg.locator("#omni-timeline-controls").inner_text()
     assert not pg.errors, pg.errors

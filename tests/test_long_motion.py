@@ -151,6 +151,52 @@ def test_generate_long_continues_each_window(tiny):
         generate_long(tiny, tl, num_samples=2)
 
 
+def test_timeline_contacts_move_into_global_time_and_name_their_field():
+    tl = Timeline.from_json({"segments": [
+        {"prompt": "walk to the chair", "seconds": 4},
+        {"prompt": "sit down", "seconds": 4, "control": {"contacts": [
+            {"type": "sit", "at": [1.0, 1.2], "time": [2.0, 3.9], "facing_deg": -140.19}]}}],
+        "contacts": [{"type": "touch", "at": [0.5, 1.5], "frames": [10, 20], "joint": "right_wrist"}]})
+    assert [(c["type"], c["frames"]) for c in tl.contacts] == [("touch", [10, 20]), ("sit", [120, 158])]
+    again = Timeline.from_json(json.loads(json.dumps(tl.to_json())))
+    assert again.contacts == tl.contacts
+    for bad, field in [({"contacts": [{"type": "sit", "at": [1, 1], "frames": [10, 90]}]}, "contacts[0]: frames 10..90"),
+                       ({"segments": [{"prompt": "a", "seconds": 4, "control": {"contacts": [
+                           {"type": "lie", "at": [0, 0], "frames": [1, 2]}]}}]}, "segments[0].control.contacts[0].type"),
+                       ({"contacts": [{"type": "stand", "at": [0, 1], "frames": [1, 2], "joint": "nose"}]},
+                        "contacts[0].joint: unknown joint 'nose'")]:
+        errors = validate_timeline({"segments": [{"prompt": "a", "seconds": 4}], **bad})
+        assert any(e.startswith(field) for e in errors), errors
+
+
+def test_generate_long_sits_with_the_presets_guidance(tiny):
+    """A sit in the timeline's second segment: its keyframes on the chair's seat, and the window
+    that holds them runs with the guidance a sit needs (the chair preset's), the first window not."""
+    from omni.scene_contacts import CONTACT_GUIDANCE, SIT_PELVIS_OFFSET
+    from omni.scene_library import room
+
+    scene = room()
+    tl = {"segments": [{"prompt": "walk", "seconds": 4},
+                       {"prompt": "sit", "seconds": 4, "control": {"contacts": [
+                           {"type": "sit", "at": [1.0, 1.2], "time": [2.0, 3.9], "facing_deg": -140.19}]}}]}
+    res = generate_long(tiny, tl, preset="fast", steps=3, scene=scene)
+    windows = res.settings["windows"]
+    assert len(windows) == 2 and windows[0]["contact_guidance"] == {}
+    assert windows[1]["contact_guidance"] == CONTACT_GUIDANCE["sit"]
+    seat = scene.surface_below(1.0, 1.2).point[1] + SIT_PELVIS_OFFSET
+    assert res.target_mask[120, 0].all() and res.target[120, 0, 1] == pytest.approx(seat, abs=1e-3)
+    assert res.target_mask[96, 0].all() and not res.target_mask[95, 0].any()    # the 1.2 s descent
+    assert res.settings["contacts"][0]["frames"] == [120, 158]
+    # the paper preset keeps the official method; two kinds take the larger of each setting
+    from omni.scene_contacts import contact_guidance
+
+    assert contact_guidance(["sit"], "paper") == {} and contact_guidance(["sit", "stand"], "fast") == CONTACT_GUIDANCE["sit"]
+    with pytest.raises(ValueError, match="contacts: a contact needs a scene"):
+        generate_long(tiny, tl, preset="fast", steps=3)
+    with pytest.raises(ValueError, match=r"contacts\[0\]: pelvis frame 120 is already keyed"):
+        generate_long(tiny, {**tl, "joints": {"pelvis": [[120, 0.0, 0.9, 0.0]]}}, preset="fast", steps=3, scene=scene)
+
+
 def test_thirty_second_timeline_on_the_shipped_model():
     pipe = OmniControlPipeline.from_pretrained()
     tl = {"segments": [

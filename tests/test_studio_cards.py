@@ -10,9 +10,9 @@ import pygltflib
 import pytest
 
 from test_app import client  # noqa: F401  (the module-scoped gradio_client fixture)
-from ui.scene_card import pixel_to_point, top_view
-from ui.timeline import (KEEP_OUT, add_keep_out, place_editor_keyframes, place_sketch, segments_from_table,
-                         timeline_scene, timeline_text)
+from ui.scene_card import kept_contact_kinds, pixel_to_point, top_view
+from ui.timeline import (KEEP_OUT, add_contact, add_keep_out, place_editor_keyframes, place_sketch,
+                         segments_from_table, timeline_scene, timeline_text)
 
 
 def test_segments_table_and_placing_editor_keyframes():
@@ -61,6 +61,37 @@ def test_sketch_in_global_time_and_a_timeline_scene():
     assert timeline_scene("none", None) is None and timeline_scene("room", None).name.startswith("room")
     with pytest.raises(ValueError, match="must be one of"):
         timeline_scene("none", "notes.txt")
+
+
+def test_contacts_in_the_timeline_and_the_scene_card():
+    from omni.long_motion import Timeline
+    from omni.scene_contacts import contact_keyframes
+    from omni.scene_library import room
+
+    text = add_contact("", "sit", "1.0, 1.2", -140.19, None, 5.5, 7.9, 160)
+    text = add_contact(text, "touch", "0.5; 1.5", None, "left_wrist", 1, 2, 160)
+    contacts = json.loads(text)["contacts"]
+    assert contacts == [{"type": "sit", "at": [1.0, 1.2], "time": [5.5, 7.9], "facing_deg": -140.19},
+                        {"type": "touch", "at": [0.5, 1.5], "time": [1.0, 2.0], "joint": "left_wrist"}]
+    tl = Timeline.from_json(timeline_text([["walk", 4], ["sit", 4]], text))
+    assert [c["frames"] for c in tl.contacts] == [[110, 158], [20, 40]]
+    for args, match in [(("", "sit", "one", 0, None, 1, 2, 160), "contact point: 'one'"),
+                        (("", "sit", "1, 1", 0, None, 7, 9, 160), "contact: frames 140..180 must lie within 0..159"),
+                        (("", "stand", "1, 1", 0, "nose", 1, 2, 160), "contact.joint: unknown joint"),
+                        (("{oops", "sit", "1, 1", 0, None, 1, 2, 160), "malformed JSON")]:
+        with pytest.raises(ValueError, match=match):
+            add_contact(*args)
+    # the scene card: a contact added from the top view keeps its guidance while its keyframes stay
+    keys = contact_keyframes(room(), [{"type": "sit", "at": [1.0, 1.2], "frames": [100, 140], "facing_deg": 0}], 160)
+    table = {"length": 160, "joints": {n: [{"frame": r[0], **{a: v for a, v in zip("xyz", r[1:]) if v is not None}}
+                                           for r in rows] for n, rows in keys.items()}}
+    added = [{"type": "sit", "keys": keys}]
+    assert kept_contact_kinds(added, table) == ["sit"]
+    table["joints"]["pelvis"] = table["joints"]["pelvis"][:-1]          # one of its keyframes deleted
+    assert kept_contact_kinds(added, table) == []
+    table["joints"]["pelvis"] = [{**k, "y": k["y"] + 0.1} if k.get("y") else k
+                                 for k in json.loads(json.dumps(table["joints"]["pelvis"]))]
+    assert kept_contact_kinds(added, table) == [] and kept_contact_kinds(None, table) == []
 
 
 def test_top_view_maps_pixels_to_metres():
@@ -126,6 +157,14 @@ def test_generate_long_endpoint_in_a_scene(client, tmp_path):  # noqa: F811
                                   (None, "", "no_penetration needs a scene")]:
         with pytest.raises(Exception, match=match):
             client.predict(json.dumps(tl), 0, "fast", scene, example, api_name="/generate_long")
+    # a sit in the timeline: the window holding it runs with the chair preset's guidance
+    from omni.scene_contacts import CONTACT_GUIDANCE
+
+    sit = {"segments": tl["segments"], "contacts": [{"type": "sit", "at": [1.0, 1.2], "time": [3.5, 3.9],
+                                                      "facing_deg": -140.19, "descent_s": 0.5}]}
+    rep = json.loads(client.predict(json.dumps(sit), 0, "fast", None, "room", api_name="/generate_long")[2])
+    assert [w["contact_guidance"] for w in rep["settings"]["windows"]] == [{}, CONTACT_GUIDANCE["sit"]]
+    assert rep["metrics"][0]["num_keyframes"] > 50                   # the sit's keyframes on the seat
     # the server keeps serving: the old three-argument call runs on an empty floor
     plain = {"segments": tl["segments"]}
     rep = json.loads(client.predict(json.dumps(plain), 0, "fast", api_name="/generate_long")[2])

@@ -4,7 +4,9 @@
   ≤ ``omni.scene.MAX_SCENE_BYTES``); it shows in 3D and as a top view.
 * Click the top view: the surface under that point becomes a contact — **sit** (pelvis on the
   seat, facing a direction), **stand** (a foot on the tread) or **touch** (a wrist on the top) —
-  added to the controls cell's keyframes with the right offset (``omni.scene_contacts``).
+  added to the controls cell's keyframes with the right offset (``omni.scene_contacts``); the run
+  uses the guidance its kind needs (``omni.scene_contacts.CONTACT_GUIDANCE``, as the scene presets)
+  while its keyframes stay in the table.
 * **Keep these joints out of the scene** (``no_penetration`` with a clearance) and **Generate in
   this scene**: the prompt and settings of cell 1, the keyframes of cell 2, the scene's
   constraints; the result GLB has the scene merged in, with a penetration report.
@@ -122,6 +124,20 @@ def start_scene_run(engine: Any, session: str, scene: Scene, prompt: Any, contro
     return engine.sessions.start(session, run, 1)
 
 
+def kept_contact_kinds(added: Any, control: dict[str, Any], tol: float = 0.01) -> list[str]:
+    """The kinds of the contacts added from the top view (``[{"type", "keys": {joint: [[frame,
+    x, y, z], ...]}}, ...]``) whose keyframes are all still in ``control`` (same frame, each keyed
+    axis within ``tol`` metres): a contact edited or deleted in the table gives its guidance up."""
+    have = {(name, int(k["frame"])): k for name, kfs in (control or {}).get("joints", {}).items() for k in kfs}
+
+    def kept(name: str, row: list[Any]) -> bool:
+        k = have.get((name, int(row[0])))
+        return k is not None and all(v is None or (k.get(a) is not None and abs(float(k[a]) - v) <= tol)
+                                     for a, v in zip("xyz", row[1:]))
+
+    return [r["type"] for r in added or [] if all(kept(name, row) for name, rows in r["keys"].items() for row in rows)]
+
+
 def top_view(scene: Scene) -> tuple[np.ndarray, dict[str, float]]:
     """A top-down image of the scene's heights (x to the right, z up, the start marked) and how
     its pixels map to metres: ``{"x0", "z1", "res"}`` (x = x0 + col·res, z = z1 − row·res)."""
@@ -162,6 +178,10 @@ def penetration_markdown(summary: dict[str, Any]) -> str:
         for r in rows:
             lines.append(f"constraint {r['constraint']} ({r['type']}, {r['joints'] if isinstance(r['joints'], str) else len(r['joints'])} "
                          f"joints): {r['frames_violated']} frames violated, deepest {r['max_depth_m'] * 100:.1f} cm")
+    g = s.get("guidance") or {}
+    if "bone_weight" in g:     # a sit / stand made here raises these (omni.scene_contacts.CONTACT_GUIDANCE)
+        lines.append(f"guidance: bone weight {g['bone_weight']:g} · polish smoothness {g.get('polish_accel', 0):g} · "
+                     f"{g.get('iters_late', 0)} iterations on the last steps")
     return "  \n".join(lines)
 
 
@@ -198,10 +218,11 @@ class SceneCard:
                 with gr.Row(elem_classes="omni-wrap-row"):
                     self.c_joint = gr.Dropdown(["left_foot", "right_foot", "left_wrist", "right_wrist", "head"],
                                                value="right_wrist", label="Joint (stand / touch)", min_width=140)
-                    self.c_facing = gr.Number(value=0.0, label="Facing ° (sit; 0 = +z)", min_width=100)
+                    self.c_facing = gr.Number(value=0.0, label="Facing ° (sit; 0 = +z)", min_width=100,
+                                               elem_id="omni-scene-facing")
                 with gr.Row(elem_classes="omni-wrap-row"):
                     self.c_from = gr.Number(value=4.0, label="From (s)", min_width=90)
-                    self.c_to = gr.Number(value=6.0, label="To (s)", min_width=90)
+                    self.c_to = gr.Number(value=5.5, label="To (s)", min_width=90)   # within the default 6 s
                 self.c_add = gr.Button("Add contact keyframes to the controls", size="sm", elem_id="omni-scene-add")
                 self.clear_joints = gr.Dropdown(["all", *JOINT_NAMES], value=["all"], multiselect=True,
                                                 label="Keep these joints out of the scene", elem_id="omni-scene-clear")
@@ -216,6 +237,7 @@ class SceneCard:
                 self.files = gr.File(label="Downloads", file_count="multiple", interactive=False)
         self.state = gr.State(None)          # {"path", "name", "meta"} of the current scene
         self.extra = gr.State(None)          # a preset's constraints and overrides, until edited
+        self.contacts = gr.State([])         # contacts added from the top view: {"type", "keys"}
         self.fresh = gr.State(None)
 
     # ------------------------------------------------------------------ events
@@ -273,7 +295,7 @@ class SceneCard:
 
         self.top.select(on_click, self.state, self.point, **quick)
 
-        def on_add(st, point, kind, joint, facing, t0, t1, table, unit, length_s) -> list[Any]:
+        def on_add(st, point, kind, joint, facing, t0, t1, table, unit, length_s, added) -> list[Any]:
             from omni.scene_contacts import contact_keyframes
 
             try:
@@ -296,13 +318,14 @@ class SceneCard:
                     control["joints"].setdefault(name, []).extend(
                         {"frame": r[0], "x": r[1], "y": r[2], "z": r[3]} for r in rows if r[0] not in have)
                 n = sum(len(v) for v in keys.values())
-                return list(ed_mod.sync_views(control, frames, message=ed_mod.ok(
-                    f"{kind} at ({x:g}, {z:g}): {n} keyframe(s) on the surface")))
+                return [*ed_mod.sync_views(control, frames, message=ed_mod.ok(
+                    f"{kind} at ({x:g}, {z:g}): {n} keyframe(s) on the surface")), [*(added or []), {"type": kind, "keys": keys}]]
             except (ValueError, TypeError) as e:
-                return [*[gr.skip()] * (len(editor.views) - 1), ed_mod.err(str(e))]
+                return [*[gr.skip()] * (len(editor.views) - 1), ed_mod.err(str(e)), gr.skip()]
 
         self.c_add.click(on_add, [self.state, self.point, self.contact, self.c_joint, self.c_facing, self.c_from,
-                                  self.c_to, editor.table, editor.time_unit, pc.length], editor.views, **quick)
+                                  self.c_to, editor.table, editor.time_unit, pc.length, self.contacts],
+                         [*editor.views, self.contacts], **quick)
 
         def on_preset(p: Any) -> list[Any]:
             scene = p.scene()
@@ -315,17 +338,20 @@ class SceneCard:
             if "all" in joints or set(joints) >= set(JOINT_NAMES):
                 joints = ["all"]
             return [*opened, p.prompt, p.length / FPS, p.seed, p.preset, *views,
-                    {"constraints": constraints, "overrides": dict(p.overrides or {})}, joints or ["all"],
-                    f"**Scene preset “{html.escape(p.title)}”** — {html.escape(p.description)}"]
+                    {"constraints": constraints, "overrides": p.guidance_overrides()}, joints or ["all"],
+                    f"**Scene preset “{html.escape(p.title)}”** — {html.escape(p.description)}", []]
 
         preset_outs = [*outs, pc.prompt, pc.length, pc.seed, pc.preset, *editor.views, self.extra, self.clear_joints,
-                       self.report]
+                       self.report, self.contacts]
         for button, p in self.preset_buttons:
             button.click(lambda p=p: on_preset(p), None, preset_outs, **quick)
         # Choosing joints by hand replaces a preset's own constraints.
         self.clear_joints.input(lambda: None, None, self.extra, **quick)
 
-        async def on_run(st, extra, joints, radius, table, unit, prompt, length_s, seed, preset, request: gr.Request):
+        async def on_run(st, extra, joints, radius, table, unit, prompt, length_s, seed, preset, added,
+                         request: gr.Request):
+            from omni.scene_contacts import contact_guidance
+
             session = session_of(request)
             try:
                 if not st:
@@ -333,10 +359,12 @@ class SceneCard:
                 scene = load_scene_file(st["path"], st["name"])
                 frames = int(round(float(length_s) * FPS))
                 control = table_to_control(table, frames, unit)
+                # a sit / stand made here runs with the guidance the scene presets use for one
+                overrides = contact_guidance(kept_contact_kinds(added, control), preset)
                 if extra:
-                    constraints, overrides = list(extra["constraints"]), dict(extra["overrides"])
+                    constraints = list(extra["constraints"])
+                    overrides.update(extra["overrides"])
                 else:
-                    overrides = {}
                     chosen = list(joints or [])
                     constraints = [] if not chosen else [
                         {"type": "no_penetration", "joints": "all" if "all" in chosen else chosen,
@@ -360,7 +388,7 @@ class SceneCard:
                 yield upd
 
         ev = self.run.click(on_run, [self.state, self.extra, self.clear_joints, self.radius, editor.table,
-                                     editor.time_unit, pc.prompt, pc.length, pc.seed, pc.preset],
+                                     editor.time_unit, pc.prompt, pc.length, pc.seed, pc.preset, self.contacts],
                             [self.progress, self.fresh, self.files, self.report],
                             concurrency_limit=engine.slots.size, concurrency_id=CONCURRENCY_ID, trigger_mode="once",
                             api_visibility="private", show_progress="hidden")

@@ -8,7 +8,9 @@ segment's start; **Stretch the sketch over these seconds** maps the sketcher's p
 its last keyed frame) onto any stretch of global time, so one drawn path can guide a whole 60 s
 timeline. A **scene** (an example or an uploaded mesh) goes with the timeline: it shows in the
 result's GLB and ``no_penetration`` constraints in the JSON use it (**Keep the body out of the
-scene** adds one for every joint). The run streams its progress over every window and shows the
+scene** adds one for every joint); **Add the contact** puts a sit / stand / touch on its surfaces
+at global seconds into the JSON's ``contacts`` (``omni.scene_contacts``), and the windows that
+hold one run with the guidance its kind needs, as the scene presets. The run streams its progress over every window and shows the
 motion, its seams, the segments' probes and the constraints' report.
 
 API (``gradio_client``): ``/generate_long(timeline JSON, seed, preset, scene file, example name)``
@@ -42,6 +44,7 @@ SEGMENT_COLUMNS = ["prompt", "seconds"]
 DEFAULT_SEGMENTS = [["a man is walking at a normal pace", 8.0], ["a man is waving his right hand", 6.0],
                     ["a person is walking and turns to their left", 8.0]]
 MAX_TIMELINE_CHARS = 256 * 1024
+CONTROL_FIELDS = ("joints", "constraints", "contacts")   # of the card's global controls JSON
 _PALETTE = ("#f59e0b", "#60a5fa", "#34d399", "#f472b6", "#a78bfa", "#fb7185")
 
 
@@ -109,7 +112,7 @@ def make_timeline_request(tl: Timeline, seed: Any, preset: Any, steps: int | Non
     if preset not in ("fast", "default", "paper"):
         raise ValueError(f"preset: {preset!r} is not one of fast, default, paper")
     data = tl.to_json()
-    control = data if (tl.joints or tl.constraints) else None
+    control = data if (tl.joints or tl.constraints or tl.contacts) else None
     return TimelineRequest(prompt=" · ".join(s.prompt for s in tl.segments)[:500], control=control,
                            length=tl.total_frames, seed=_int(seed if seed is not None else 0, "seed", 0, MAX_SEED),
                            timeline=data, preset=preset, steps=steps)
@@ -162,10 +165,11 @@ def timeline_text(table: Any, controls: Any, overlap: Any = None) -> str:
         except json.JSONDecodeError as e:
             raise ValueError(f"keyframes & constraints: malformed JSON at line {e.lineno}: {e.msg}") from None
         if not isinstance(extra, dict):
-            raise ValueError("keyframes & constraints: expected an object with joints and / or constraints")
-        unknown = [k for k in extra if k not in ("joints", "constraints")]
+            raise ValueError("keyframes & constraints: expected an object with joints, constraints and / or contacts")
+        unknown = [k for k in extra if k not in CONTROL_FIELDS]
         if unknown:
-            raise ValueError(f"keyframes & constraints: unknown field(s) {', '.join(unknown)}; expected joints, constraints")
+            raise ValueError(f"keyframes & constraints: unknown field(s) {', '.join(map(str, unknown))}; "
+                             f"expected {', '.join(CONTROL_FIELDS)}")
         data.update(extra)
     if overlap not in (None, ""):
         data["overlap_seconds"] = float(overlap)
@@ -221,6 +225,41 @@ def place_sketch(controls: Any, sketch_value: Any, start_s: Any, end_s: Any, tot
     return place_editor_keyframes(controls, {"joints": placed}, a), n
 
 
+def add_contact(controls: Any, kind: Any, point: Any, facing: Any, joint: Any, start_s: Any, end_s: Any,
+                total_frames: int) -> str:
+    """The global controls JSON with one contact more (``omni.scene_contacts``: a sit facing
+    ``facing`` degrees, a stand / touch of ``joint``) at ``point`` ("x, z" metres) over
+    ``start_s``–``end_s`` global seconds; ValueError naming the field."""
+    from omni.scene_contacts import parse_contacts
+
+    try:
+        x, z = (float(v) for v in str(point).replace(";", ",").split(","))
+    except ValueError:
+        raise ValueError(f"contact point: {str(point)[:40]!r} is not 'x, z' in metres") from None
+    try:
+        span = [float(start_s), float(end_s)]
+    except (TypeError, ValueError):
+        raise ValueError(f"contact time range: {start_s!r}–{end_s!r} s is not two numbers") from None
+    contact: dict[str, Any] = {"type": kind, "at": [x, z], "time": span}
+    if kind == "sit":
+        contact["facing_deg"] = float(facing or 0.0)
+    else:
+        contact["joint"] = joint
+    try:
+        parse_contacts([contact], total_frames, "contact")
+    except ValueError as err:
+        raise ValueError(str(err).replace("contact[0]", "contact", 1)) from None
+    text = (controls or "").strip()
+    try:
+        data = json.loads(text) if text else {}
+    except json.JSONDecodeError as e:
+        raise ValueError(f"keyframes & constraints: malformed JSON at line {e.lineno}: {e.msg}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("contacts", []), list):
+        raise ValueError("keyframes & constraints: expected an object whose contacts are a list")
+    data.setdefault("contacts", []).append(contact)
+    return json.dumps(data, indent=1)
+
+
 KEEP_OUT = {"type": "no_penetration", "joints": "all", "radius": 0.03}
 
 
@@ -267,6 +306,11 @@ def timeline_figure(tl: Timeline | None) -> Any:
             a, b = c.frame_range(tl.total_frames)
             fig.add_trace(go.Scatter(x=[a / FPS, b / FPS], y=["constraints"] * 2, mode="lines",
                                      line=dict(width=6, color="#f87171"), name=c.type, hovertext=c.describe()))
+        for c in tl.contacts:
+            a, b = c["frames"]
+            fig.add_trace(go.Scatter(x=[a / FPS, b / FPS], y=["contacts"] * 2, mode="lines",
+                                     line=dict(width=6, color="#34d399"), name=c["type"],
+                                     hovertext=f"{c['type']} at {c['at']} · {a / FPS:g}–{b / FPS:g} s"))
     fig.update_layout(height=180, margin=dict(l=10, r=10, t=10, b=30), barmode="stack", showlegend=False,
                       paper_bgcolor="rgba(0,0,0,0)", plot_bgcolor="rgba(0,0,0,0)",
                       xaxis=dict(title="seconds", range=[0, max(tl.total_frames / FPS if tl else 10, 1)]))
@@ -346,7 +390,8 @@ class TimelineCard:
             with gr.Column(scale=3, min_width=320):
                 self.figure = gr.Plot(value=timeline_figure(initial), label="Timeline", elem_id="omni-timeline-figure")
                 self.controls = gr.Code(value="", language="json", lines=6, elem_id="omni-timeline-controls",
-                                        label="Keyframes & constraints (global time): {\"joints\": …, \"constraints\": […]}")
+                                        label="Keyframes, constraints & contacts (global time): "
+                                              "{\"joints\": …, \"constraints\": […], \"contacts\": […]}")
                 with gr.Row(elem_classes="omni-wrap-row"):
                     self.place = gr.Button("Place the editor's keyframes at the selected segment", size="sm",
                                            elem_id="omni-timeline-place")
@@ -363,6 +408,16 @@ class TimelineCard:
                     self.scene_file = gr.File(label="…or a scene mesh (.glb .gltf .obj .ply)", file_types=list(SCENE_SUFFIXES),
                                               type="filepath", height=100, elem_id="omni-timeline-scene-upload")
                     self.keep_out = gr.Button("Keep the body out of the scene", size="sm", elem_id="omni-timeline-keep-out")
+                with gr.Row(elem_classes="omni-wrap-row"):      # a contact on the scene, in global time
+                    self.c_kind = gr.Radio(["sit", "stand", "touch"], value="sit", label="Contact", min_width=160)
+                    self.c_point = gr.Textbox(label="at x, z (m)", placeholder="1.0, 1.2", min_width=100,
+                                              elem_id="omni-timeline-contact-point")
+                    self.c_facing = gr.Number(value=0.0, label="Facing ° (sit)", min_width=90)
+                    self.c_joint = gr.Dropdown(["left_foot", "right_foot", "left_wrist", "right_wrist", "head"],
+                                               value="right_wrist", label="Joint (stand / touch)", min_width=120)
+                    self.c_from = gr.Number(value=4.0, label="From (s)", min_width=80, elem_id="omni-timeline-contact-from")
+                    self.c_to = gr.Number(value=6.0, label="To (s)", min_width=80, elem_id="omni-timeline-contact-to")
+                    self.add_contact = gr.Button("Add the contact", size="sm", elem_id="omni-timeline-add-contact")
                 self.scene_info = gr.Markdown("No scene: the timeline runs on an empty floor.",
                                               elem_id="omni-timeline-scene-info")
         with gr.Row(elem_classes="omni-run-row"):
@@ -394,7 +449,8 @@ class TimelineCard:
                 return [gr.skip(), bad(str(e))]
             n = sum(len(v) for v in tl.joints.values())
             return [timeline_figure(tl), ok(f"{len(tl.segments)} segment(s), {tl.total_frames / FPS:g} s; "
-                                            f"{n} keyframe(s), {len(tl.constraints)} constraint(s)")]
+                                            f"{n} keyframe(s), {len(tl.constraints)} constraint(s), "
+                                            f"{len(tl.contacts)} contact(s)")]
 
         views = [self.figure, self.status]
         for ev in (self.table.change, self.controls.change, self.overlap.release):
@@ -467,6 +523,20 @@ class TimelineCard:
                 return [gr.skip(), bad(str(e))]
 
         self.keep_out.click(on_keep_out, self.controls, [self.controls, self.status], **quick)
+
+        def on_add_contact(table: Any, controls: str, kind: Any, point: Any, facing: Any, joint: Any, t0: Any,
+                           t1: Any) -> list[Any]:
+            try:
+                total = parse_timeline_text(timeline_text(table, "")).total_frames
+                text = add_contact(controls, kind, point, facing, joint, t0, t1, total)
+            except (ValueError, TypeError) as e:
+                return [gr.skip(), bad(str(e))]
+            return [text, ok(f"{kind} at ({point}) over {float(t0):g}–{float(t1):g} s: placed on the scene's "
+                             f"surfaces when the timeline runs")]
+
+        self.add_contact.click(on_add_contact, [self.table, self.controls, self.c_kind, self.c_point, self.c_facing,
+                                                self.c_joint, self.c_from, self.c_to], [self.controls, self.status],
+                               **quick)
 
         def on_scene(example: Any, upload: Any, request: gr.Request) -> str:
             try:
@@ -563,4 +633,4 @@ def _wire_api(engine: Any) -> None:
 
 
 __all__ = ["TimelineCard", "TimelinePipeline", "TimelineRequest", "timeline_text", "segments_from_table",
-           "place_editor_keyframes", "place_sketch", "add_keep_out", "timeline_scene", "timeline_figure"]
+           "place_editor_keyframes", "place_sketch", "add_keep_out", "add_contact", "timeline_scene", "timeline_figure"]

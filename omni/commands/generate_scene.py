@@ -49,10 +49,10 @@ def run(args: argparse.Namespace) -> int:
         scene = preset.scene()
         spec = preset.control_spec(scene, scene_terms=not args.no_scene_terms)
         text = preset.prompt
-        for key, value in (preset.overrides or {}).items():
-            kwargs.setdefault(key, value)
         kwargs.setdefault("seed", preset.seed)
         kwargs.setdefault("preset", preset.preset)
+        for key, value in preset.guidance_overrides(kwargs["preset"]).items():
+            kwargs.setdefault(key, value)
     else:
         spec, gallery = None, None
         if args.control is not None:   # a control file, or a gallery preset file (its prompt and settings)
