@@ -3,8 +3,9 @@
 * :func:`sit_on` — the pelvis ``SIT_PELVIS_OFFSET`` above the seat under (x, z); with a facing,
   the knees forward of it and both feet planted on the floor in front of the chair (a seated
   pose, not a squat or a walk in the air), so the person sits *on* the chair facing out of it.
-  Before the first seated frame a *descent* (``SIT_DESCENT_SECONDS``) lowers the pelvis from a
-  standing height in front of the seat onto it, eased in and out, the feet already planted: our
+  Before the first seated frame a *descent* (``SIT_DESCENT_SECONDS``) lowers the pelvis from the
+  height of the walk that brings the person there (``SIT_START_PELVIS_HEIGHT``) in front of the
+  seat onto it, eased in and out, the feet already planted: our
   training clips hold no sitting at all, so without it the pelvis keyed onto the seat from one
   frame to the next drops 38 cm in ~5 frames (1.1 m/s) and the feet keep walking in the air.
 * :func:`stand_on` — a foot joint ``STAND_FOOT_OFFSET`` above the tread under (x, z).
@@ -32,8 +33,8 @@ import numpy as np
 from omni.motion.skeleton import FPS, JOINT_NAMES, joint_index
 
 __all__ = ["sit_on", "stand_on", "touch", "contact_keyframes", "parse_contacts", "contact_guidance", "hold_frames",
-           "SIT_PELVIS_OFFSET", "SIT_DESCENT_SECONDS", "STAND_FOOT_OFFSET", "TOUCH_OFFSET", "CONTACT_TYPES",
-           "CONTACT_GUIDANCE"]
+           "SIT_PELVIS_OFFSET", "SIT_DESCENT_SECONDS", "SIT_START_PELVIS_HEIGHT", "STAND_FOOT_OFFSET", "TOUCH_OFFSET",
+           "CONTACT_TYPES", "CONTACT_GUIDANCE"]
 
 SIT_PELVIS_OFFSET: float = 0.13
 SIT_KNEE_FORWARD: float = 0.38     # seated knees: a thigh's length forward of the pelvis,
@@ -47,7 +48,15 @@ SIT_LEAN_DEG: float = 10.0         # trunk lean of the seated pose
 SIT_DESCENT_LEAN_DEG: float = 40.0  # extra forward lean midway down (stand-to-sit trunk flexion)
 SIT_DESCENT_SECONDS: float = 1.2   # stand-to-sit of healthy adults: ~1-1.5 s
 SIT_STAND_FORWARD: float = 0.25    # the standing pelvis before the descent, forward of the seat centre
-STAND_PELVIS_HEIGHT: float = 0.95  # median pelvis height of our real clips (300 sampled)
+# Where the descent starts, the pelvis height of the walk arriving there: the shipped model walks to
+# the chair at 0.89-0.93 m (median over the approach, frames 40-84: chair preset seeds 10-12 and
+# scene-card sits seeds 0-2; real clips stand at 0.95-0.96 m with straight legs). Keyed at the
+# straight-legged 0.95 m, the pelvis rose 5 cm in two frames before going down (+0.3-0.6 m/s,
+# 5-8 m/s²: the pop where the sit began); from the walk's height the ease goes only down, the knees
+# a little bent over the planted feet, as a person about to sit. A person already standing still
+# (0.945 m: a timeline whose previous segment stops at the chair) then starts down a little early
+# (pelvis acceleration ~2 -> ~3 m/s²); 0.925 m would cost the walk 2.4-5.7 m/s² (chair preset).
+SIT_START_PELVIS_HEIGHT: float = 0.90
 STAND_FOOT_OFFSET: float = 0.02
 TOUCH_OFFSET: float = 0.04
 CONTACT_TYPES: tuple[str, ...] = ("sit", "stand", "touch")
@@ -110,7 +119,7 @@ def sit_on(scene: Any, x: float, z: float, frames: Sequence[int], facing_deg: fl
     pelvis = hit.point + np.array([0.0, SIT_PELVIS_OFFSET, 0.0])
     out: dict[str, list[list[float | None]]] = {"pelvis": []}
     if facing_deg is None:
-        stand_y = STAND_PELVIS_HEIGHT
+        stand_y = SIT_START_PELVIS_HEIGHT
         for f in path:
             e = _ease((f - (first - descent)) / descent)
             out["pelvis"].append([f, None, round(stand_y + e * (pelvis[1] - stand_y), 4), None])
@@ -125,7 +134,7 @@ def sit_on(scene: Any, x: float, z: float, frames: Sequence[int], facing_deg: fl
         feet[name] = np.array([spot[0], (ground.point[1] if ground is not None else 0.0) + STAND_FOOT_OFFSET, spot[2]])
     floor = min(p[1] for p in feet.values()) - STAND_FOOT_OFFSET
     stand = pelvis + SIT_STAND_FORWARD * fwd
-    stand[1] = floor + STAND_PELVIS_HEIGHT
+    stand[1] = floor + SIT_START_PELVIS_HEIGHT
     for f in path:
         e = _ease((f - (first - descent)) / descent)
         out["pelvis"].append([f, *_round(stand + e * (pelvis - stand))])

@@ -18,7 +18,7 @@ from conftest import ROOT
 from omni.export import write_glb
 from omni.scene import Scene
 from omni.motion.skeleton import FPS
-from omni.scene_contacts import (SIT_DESCENT_SECONDS, SIT_PELVIS_OFFSET, STAND_FOOT_OFFSET, STAND_PELVIS_HEIGHT, TOUCH_OFFSET,
+from omni.scene_contacts import (SIT_DESCENT_SECONDS, SIT_PELVIS_OFFSET, STAND_FOOT_OFFSET, SIT_START_PELVIS_HEIGHT, TOUCH_OFFSET,
                                  contact_keyframes, sit_on, touch)
 from omni.scene_library import EXAMPLE_SCENES, SEAT_HEIGHT, _box
 from omni.scene_presets import SCENES_DIR, load_scene_preset, load_scene_presets
@@ -118,12 +118,12 @@ def test_surfaces_and_contacts(room):
     assert keys["left_knee"][0][3] > 1.5 and keys["left_knee"][0][1] > keys["right_knee"][0][1]
     assert keys["left_foot"][0][2] == pytest.approx(STAND_FOOT_OFFSET) and keys["left_foot"][0][3] > 1.6
     assert keys["left_hip"][0][1] > keys["right_hip"][0][1]            # facing +z: left is +x
-    # The descent: the pelvis eases from standing height in front of the seat down onto it over
+    # The descent: the pelvis eases from walking height in front of the seat down onto it over
     # SIT_DESCENT_SECONDS before the first seated frame, never faster than a person sits down.
     keys = sit_on(room, 1.0, 1.2, list(range(100, 111)), facing_deg=0.0, every=1)
     path = np.array([r for r in keys["pelvis"] if r[0] < 100], float)
     assert len(path) == round(SIT_DESCENT_SECONDS * FPS) and path[0, 0] == 100 - len(path)
-    assert path[0, 2] == pytest.approx(STAND_PELVIS_HEIGHT) and path[0, 3] > 1.2 + 0.2   # standing, in front
+    assert path[0, 2] == pytest.approx(SIT_START_PELVIS_HEIGHT) and path[0, 3] > 1.2 + 0.2   # walking height, in front
     heights = np.concatenate([path[:, 2], [SEAT_HEIGHT + SIT_PELVIS_OFFSET]])
     assert (np.diff(heights) <= 0).all() and np.abs(np.diff(heights)).max() * FPS < 0.5      # m/s
     assert [r[0] for r in keys["left_foot"]] == list(range(100 - len(path), 111))           # planted all along
@@ -184,7 +184,7 @@ def test_scene_presets_load_and_resolve(room):
     spec = chair.control_spec(room)
     assert spec.length == 196 and {"pelvis", "left_knee", "right_knee"} <= set(spec.joints)
     seated = {k.frame: k.y for k in spec.joints["pelvis"]}
-    assert seated[110] == pytest.approx(SEAT_HEIGHT + SIT_PELVIS_OFFSET) and seated[86] == pytest.approx(STAND_PELVIS_HEIGHT)
+    assert seated[110] == pytest.approx(SEAT_HEIGHT + SIT_PELVIS_OFFSET) and seated[86] == pytest.approx(SIT_START_PELVIS_HEIGHT)
     assert any(c.type == "no_penetration" for c in spec.constraints)
     assert not any(c.type == "no_penetration" for c in chair.control_spec(room, scene_terms=False).constraints)
     with pytest.raises(ValueError, match="not found"):
@@ -204,11 +204,21 @@ def test_chair_preset_sits_on_the_seat_without_entering_the_chair(room):
     sat = j[115:191, 0]                                    # settled on the seat
     np.testing.assert_allclose(sat[:, [0, 2]], np.broadcast_to(seat[[0, 2]], (len(sat), 2)), atol=0.03)
     np.testing.assert_allclose(sat[:, 1] - seat[1], SIT_PELVIS_OFFSET, atol=0.03)
-    # a person lowering themselves, not a drop: from standing height to the seat in >= 0.6 s,
-    # the pelvis never sinking faster than 0.7 m/s (before the descent keys: 38 cm in 5 frames)
-    down = np.flatnonzero(j[:, 0, 1] < 0.9)[0], np.flatnonzero(j[:, 0, 1] < seat[1] + SIT_PELVIS_OFFSET + 0.03)[0]
-    assert (down[1] - down[0]) / FPS >= 0.6, down
+    # a person lowering themselves, not a drop: from 5 cm under walking height to the seat in
+    # >= 0.5 s, the pelvis never sinking faster than 0.7 m/s (before the descent keys: 38 cm in 5 frames)
+    down = (np.flatnonzero(j[:, 0, 1] < SIT_START_PELVIS_HEIGHT - 0.05)[0],
+            np.flatnonzero(j[:, 0, 1] < seat[1] + SIT_PELVIS_OFFSET + 0.03)[0])
+    assert (down[1] - down[0]) / FPS >= 0.5, down
     assert np.diff(j[:, 0, 1]).min() * FPS > -0.7
+    # no pop where the descent starts (frame 86): the pelvis does not rise first, and its vertical
+    # acceleration there stays within 3x what the walk before it does (95th percentile). Keyed
+    # from a straight-legged 0.95 m the pelvis rose at 0.6 m/s and its acceleration was 5.1x.
+    start = 110 - round(SIT_DESCENT_SECONDS * FPS)
+    y = j[:, 0, 1].astype(np.float64)
+    accel = np.abs(np.diff(y, 2)) * FPS * FPS                       # [t - 1]: frame t
+    near, walk = accel[start - 7:start + 6], accel[:start - 10]
+    assert near.max() <= 3.0 * np.percentile(walk, 95), (near.max(), np.percentile(walk, 95))
+    assert np.diff(y)[start - 6:start + 6].max() * FPS < 0.35
     legs = j[:, [JOINT_INDEX[n] for n in LEGS]]
     sd = room.signed_distance(legs.reshape(-1, 3)).reshape(legs.shape[:2])
     assert (sd >= 0).all(), float(sd.min())
