@@ -22,6 +22,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from omni.eval.realism import contact_alternations_per_s  # noqa: E402
 from omni.eval.smoothness import keyframe_spike_metrics  # noqa: E402
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -37,7 +38,7 @@ SETTINGS: dict[str, dict] = {
     # The previous default: from noise, L-BFGS on the keyframe error alone, no polish.
     "keyframes_only": {"preset": "default", "init": "noise", "guidance_smooth_frames": 0.0,
                        "guidance_bone_weight": 0.0, "guidance_despike_frames": 0.0, "guidance_iters_late": 50,
-                       "guidance_polish_iters": 0},
+                       "guidance_polish_iters": 0, "guidance_contact_weight": 0.0},
     # Variants behind the choice of the default (smooth correction width, rigid-bone weight).
     "smooth4": {"preset": "default", "guidance_smooth_frames": 4.0, "guidance_bone_weight": 0.0},
     "smooth8": {"preset": "default", "guidance_smooth_frames": 8.0, "guidance_bone_weight": 0.0},
@@ -50,12 +51,13 @@ SETTINGS: dict[str, dict] = {
     # Today's default preset (smooth, rigid correction).
     "default": {"preset": "default"},
     "fast": {"preset": "fast"},
-    "polish_acc0.1_it60": {"preset": "default", "guidance_polish_accel": 0.1, "guidance_polish_iters": 60},
-    "polish_acc0.3_it60": {"preset": "default", "guidance_polish_accel": 0.3, "guidance_polish_iters": 60},
-    "polish_acc1_it60": {"preset": "default", "guidance_polish_accel": 1.0, "guidance_polish_iters": 60},
     # Retrieval-start strength (default 0.5) and the pure-noise start with today's guidance.
     "default_strength0.3": {"preset": "default", "init_strength": 0.3},
     "default_noise": {"preset": "default", "init": "noise"},
+    # A route walked by a borrowed walk keeps its legs (route_legs, default) or not; guidance
+    # keeping planted feet planted (contact_weight, off by default).
+    "no_route_legs": {"preset": "default", "route_legs": False},
+    "contacts10": {"preset": "default", "guidance_contact_weight": 10.0},
 }
 
 
@@ -96,6 +98,8 @@ def run(checkpoint: str, settings: list[str], scenarios: list[str], seeds: int) 
                 "bone_length_cv": float(np.mean([x["bone_length_cv"] for x in m])),
                 "mean_acceleration": float(np.mean([x["mean_acceleration"] for x in m])),
                 "foot_skating_ratio": float(np.mean([x["foot_skating_ratio"] for x in m])),
+                # a gait: how often the supporting foot changes sides (a real walk ~2 / s; a glide 0)
+                "contact_alternations_per_s": float(np.mean([contact_alternations_per_s(j) for j in res.joints])),
             })
             trajectories[(sc, name)] = (res.joints[0], res.target, res.target_mask)
             print(json.dumps(rows[-1]), flush=True)

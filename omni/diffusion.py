@@ -226,7 +226,8 @@ def sample(denoise_fn: Denoiser, shape: tuple[int, ...], diffusion: GaussianDiff
            callback: Callable[[StepInfo], bool | None] | None = None,
            generator: Generators = None, device: torch.device | str = "cpu",
            noise: torch.Tensor | None = None, dtype: torch.dtype = torch.float32,
-           init: torch.Tensor | None = None, start: int | None = None) -> torch.Tensor:
+           init: torch.Tensor | None = None, start: int | None = None,
+           known: tuple[torch.Tensor, torch.Tensor] | None = None, known_until: int = 0) -> torch.Tensor:
     """Run the reverse process from pure noise and return x₀ ``shape`` (e.g. ``[B, T, 263]``).
 
     * ``denoise_fn(x_t, t_original [B] long) -> x0_hat`` (same shape as x_t).
@@ -242,6 +243,12 @@ def sample(denoise_fn: Denoiser, shape: tuple[int, ...], diffusion: GaussianDiff
     * ``init`` (a clean x₀, ``shape``) with ``start`` (an index of this diffusion, < its
       ``num_timesteps``) starts from ``q_sample(init, start)`` instead of pure noise and runs the
       ``start + 1`` remaining steps (SDEdit-style; retrieval-augmented sampling).
+    * ``known = (x0, where)`` (``shape`` and bool ``shape``) inpaints (RePaint without
+      resampling): after each step to an index ``≥ known_until``, x is replaced where ``where`` by
+      ``q_sample(x0, index)`` (fresh noise from ``generator``), so the network fills the rest
+      around those features; with ``known_until == 0`` the last step's mean takes ``x0`` there
+      *before* ``guide_fn``, so guidance still has the last word. Steps below ``known_until`` let
+      the network harmonise instead.
     """
     if sampler not in ("ddpm", "ddim"):
         raise ValueError(f"sampler must be 'ddpm' or 'ddim', got {sampler!r}")
@@ -269,6 +276,11 @@ def sample(denoise_fn: Denoiser, shape: tuple[int, ...], diffusion: GaussianDiff
         ab = float(d.alphas_cumprod[start])
         x = math.sqrt(ab) * init.to(device=device, dtype=dtype) + math.sqrt(1.0 - ab) * x
         first = start
+    if known is not None:
+        known_x0, where = (v.to(device) for v in known)
+        if tuple(known_x0.shape) != shape or tuple(where.shape) != shape or where.dtype != torch.bool:
+            raise ValueError(f"known: expected (x0, bool mask) of shape {shape}")
+        known_x0 = known_x0.to(dtype)
     total = first + 1
     for step, i in enumerate(reversed(range(total))):
         t_orig = d.timestep_map[i]
@@ -290,12 +302,17 @@ def sample(denoise_fn: Denoiser, shape: tuple[int, ...], diffusion: GaussianDiff
             eps = (x - math.sqrt(ab) * x0_hat) / math.sqrt(1.0 - ab)
             std = eta * math.sqrt((1 - ab_prev) / (1 - ab)) * math.sqrt(1 - ab / ab_prev)
             mean = math.sqrt(ab_prev) * x0_hat + math.sqrt(max(1 - ab_prev - std ** 2, 0.0)) * eps
+        if known is not None and i == 0 and known_until == 0:
+            mean = torch.where(where, known_x0, mean)
         if guide_fn is not None and guide_on == "mean":
             mean = guide_fn(mean, info)
         if i > 0 and std > 0:
             x = mean + std * _randn(shape, generator, device, dtype)
         else:
             x = mean
+        if known is not None and i > 0 and i - 1 >= known_until:
+            ab = float(d.alphas_cumprod[i - 1])
+            x = torch.where(where, math.sqrt(ab) * known_x0 + math.sqrt(1.0 - ab) * _randn(shape, generator, device, dtype), x)
         if callback is not None and callback(info) is False:
             raise SamplingCancelled(f"sampling cancelled at step {step + 1}/{total}")
     return x

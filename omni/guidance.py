@@ -53,20 +53,26 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any, ClassVar, Literal
 
+import numpy as np
 import torch
 
 from omni.motion.representation import TARGET_BONE_LENGTHS, features_to_joints
-from omni.motion.skeleton import PARENTS
+from omni.motion.skeleton import FOOT_CONTACT, FOOT_LEFT, FOOT_RIGHT, PARENTS
 
 __all__ = ["RuleGuidance", "OfficialGuidance", "PaperRuleGuidance", "AdamGuidance", "NormalizedGuidance",
            "LbfgsGuidance", "RULE_CONFIGS", "GUIDANCE_PRESETS", "make_guidance", "SpatialGuidance", "GuidanceStats",
-           "training_guidance", "keyframe_errors", "bone_lengths", "temporal_smoother", "despike", "keyframe_window"]
+           "training_guidance", "keyframe_errors", "bone_lengths", "temporal_smoother", "despike", "keyframe_window",
+           "fill_short_gaps"]
 
 RULES = ("official", "paper", "adam", "normalized", "lbfgs")
 LBFGS_CHUNK = 10  # L-BFGS iterations between tolerance checks
 GUIDED_FEATURES = 67  # features_to_joints reads only dims 0..66 (root + ric)
 _CHILDREN = list(range(1, len(PARENTS)))
 _PARENTS = [PARENTS[j] for j in _CHILDREN]
+_CONTACT_JOINTS = [*FOOT_LEFT, *FOOT_RIGHT]   # the joints of the four foot-contact features, in order
+_LEGS = ([1, 4, *FOOT_LEFT], [2, 5, *FOOT_RIGHT])   # hip, knee, ankle, toe: left, right
+PLANT_STEP_M = 0.01     # a planted foot joint moves less than this per frame (0.2 m/s) ...
+PLANT_HEIGHT_M = 0.12   # ... and is this close to the floor (an ankle stands ~8 cm up)
 
 
 def _check_int(owner: str, name: str, v: Any, allow_none: bool = False) -> None:
@@ -108,7 +114,9 @@ class RuleGuidance:
     the sample) in the polish: a dense path met to ±1 cm with per-frame residuals still jitters
     by 4 cm of second difference; the targets are smooth, so smoothness and accuracy agree.
     Measured (pelvis circle, lift box): 0 -> every dense key spikes; 1.0 -> 2.1 cm / 4.6 mm
-    errors; 0.1 with 60 iterations -> 1 % spikes, 1.5 cm / 2.2 mm.
+    errors; 0.1 with 60 iterations -> 1 % spikes, 1.5 cm / 2.2 mm. (Weighting it by the local
+    key density instead smoothed away the real curvature a long motion's overlap keys carry:
+    a lone wrist key next to them missed by 4-8 cm, measured.)
     """
     rule: ClassVar[str] = ""
     iters_early: int = 10
@@ -238,15 +246,21 @@ class LbfgsGuidance(RuleGuidance):
     despike_frames: before each correction, low-pass μ's guided features (Gaussian σ in frames)
     inside a window of ±smooth_frames around the keyframes. The realism branch of an
     undertrained model meets a hint by bending one frame; this removes the kink it leaves, and
-    the smooth correction then meets the keyframe again without one."""
+    the smooth correction then meets the keyframe again without one.
+    contact_weight: + weight · Σ over the frames where the network's clean estimate plants a
+    foot (its foot-contact features) of that foot's world displacement² to the next frame, in
+    the guidance and the polish. Spatial guidance meets a pelvis target by moving the root, and
+    the features carry every joint relative to the root, so without it the planted feet slide
+    with the root: a dense pelvis path turned a real walk into a glide (measured)."""
     rule: ClassVar[str] = "lbfgs"
     smooth_frames: float = 0.0
     bone_weight: float = 0.0
     despike_frames: float = 0.0
+    contact_weight: float = 0.0
 
     def _validate(self, owner: str) -> None:
         super()._validate(owner)
-        for name in ("smooth_frames", "bone_weight", "despike_frames"):
+        for name in ("smooth_frames", "bone_weight", "despike_frames", "contact_weight"):
             _check_number(owner, name, getattr(self, name))
 
 
@@ -277,6 +291,9 @@ def make_guidance(rule: str = "lbfgs", **settings: Any) -> RuleGuidance:
 
 
 # The spike-free settings of the default / fast presets (benchmarks/control_quality.py).
+# contact_weight stays 0: measured side by side (benchmarks/control_quality.py `contacts10`), it
+# halved nothing a viewer sees (pelvis circle skating unchanged, a tired walk's feet alternate more
+# but skate more, the README kick skates less).
 SPIKE_FREE = {"smooth_frames": 8.0, "bone_weight": 1.0, "despike_frames": 1.5, "polish_iters": 60}
 GUIDANCE_PRESETS: dict[str, RuleGuidance] = {
     # The official inference exactly (use with T = 1000 DDPM steps): K_e 10, K_l 500, T_s 10,
@@ -369,6 +386,29 @@ def keyframe_window(mask: torch.Tensor, width: float) -> torch.Tensor:
     return torch.exp(-0.5 * (dist.min(-1).values / width) ** 2)
 
 
+def fill_short_gaps(target: torch.Tensor, mask: torch.Tensor, gap: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
+    """A path keyed every other frame is a path: per joint and axis, up to ``gap`` unkeyed frames
+    between two keys are keyed too, linearly interpolated (``target`` metres / ``mask`` bool
+    ``[B, T, 22, 3]``). Guidance pulling only every other frame left a 3-5 cm zig-zag on a dense
+    pelvis circle (measured); sparse keys are untouched. Not wider: filling the spiral preset's
+    keys every 4th frame removed its zig-zag but forced its ±20 cm pelvis bob onto every frame,
+    and the bones stretched (CV 8 % -> 19 %, measured)."""
+    keyed = mask.permute(0, 2, 3, 1).reshape(-1, mask.shape[1]).cpu().numpy()       # [B·22·3, T]
+    values = target.permute(0, 2, 3, 1).reshape(-1, mask.shape[1]).detach().cpu().numpy().copy()
+    filled = keyed.copy()
+    for row in np.flatnonzero(keyed.any(1)):
+        frames = np.flatnonzero(keyed[row])
+        for a, b in zip(frames[:-1], frames[1:]):
+            if 1 < b - a <= gap + 1:
+                span = np.arange(a + 1, b)
+                values[row, span] = values[row, a] + (values[row, b] - values[row, a]) * (span - a) / (b - a)
+                filled[row, span] = True
+    shape = (mask.shape[0], mask.shape[2], mask.shape[3], mask.shape[1])
+    out_t = torch.as_tensor(values.reshape(shape), dtype=target.dtype).permute(0, 3, 1, 2).to(target.device)
+    out_m = torch.as_tensor(filled.reshape(shape)).permute(0, 3, 1, 2).to(mask.device)
+    return out_t * out_m, out_m
+
+
 def keyframe_errors(joints: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Per joint-frame distance over the constrained axes: ``[B, T, 22]`` metres (0 where free).
 
@@ -451,11 +491,15 @@ class SpatialGuidance:
 
     # ------------------------------------------------------------------ main
     def __call__(self, mu: torch.Tensor, t: int, variance: float | torch.Tensor,
-                 target: torch.Tensor, mask: torch.Tensor, iterations: int | None = None) -> torch.Tensor:
+                 target: torch.Tensor, mask: torch.Tensor, iterations: int | None = None,
+                 reference: torch.Tensor | None = None, reference_samples: torch.Tensor | None = None
+                 ) -> torch.Tensor:
         """Guide ``mu [B, T, 263]`` (normalised) towards ``target [B, T, 22, 3]`` (metres) on ``mask``.
 
-        ``t``: diffusion index (decides K); ``variance``: Σ_t (scalar or ``[B]``).
-        Returns a detached tensor; inputs are not modified.
+        ``t``: diffusion index (decides K); ``variance``: Σ_t (scalar or ``[B]``); ``reference``:
+        a clean motion ``[B, T, 263]`` whose foot contacts ``contact_weight`` keeps, on the
+        samples ``reference_samples`` (bool ``[B]``, None: all) names (no reference: no contact
+        term). Returns a detached tensor; inputs are not modified.
         """
         mask = self._check(mu, target, mask)
         cfg = self.config
@@ -475,7 +519,9 @@ class SpatialGuidance:
         if cfg.zero_frame0:
             frame_keep[:, 0] = 0.0
         if cfg.rule == "lbfgs":
-            return self._lbfgs(mu, int(t), k, target, mask, frame_keep)
+            if reference is not None and reference_samples is None:
+                reference_samples = torch.ones(mu.shape[0], dtype=torch.bool)
+            return self._lbfgs(mu, int(t), k, target, mask, frame_keep, reference, reference_samples)
         step = (self._fixed_step(variance, mask, self.extra_loss is not None).to(mu)
                 if cfg.rule in ("official", "paper") else None)
         x = mu.detach().clone().requires_grad_(True)
@@ -526,7 +572,8 @@ class SpatialGuidance:
         return x.detach()
 
     def _lbfgs(self, mu: torch.Tensor, t: int, k: int, target: torch.Tensor, mask: torch.Tensor,
-               frame_keep: torch.Tensor) -> torch.Tensor:
+               frame_keep: torch.Tensor, reference: torch.Tensor | None,
+               reference_samples: torch.Tensor | None) -> torch.Tensor:
         """L-BFGS (strong-Wolfe line search) on Σ squared keyframe distances, in chunks of
         ``LBFGS_CHUNK`` iterations so the tolerance can stop it. Each sample is its own problem
         (its own history, line search and early exit): one optimiser over the batch would make a
@@ -538,7 +585,9 @@ class SpatialGuidance:
             if not (active[b] or self.extra_loss is not None):
                 outs.append(mu[b:b + 1].detach())
                 continue
-            out, n, e0, e1 = self._lbfgs_one(mu[b:b + 1], k, target[b:b + 1], mask[b:b + 1], frame_keep)
+            planted = (self.planted_feet(reference[b:b + 1], mask[b:b + 1])
+                       if reference is not None and bool(reference_samples[b]) else None)
+            out, n, e0, e1 = self._lbfgs_one(mu[b:b + 1], k, target[b:b + 1], mask[b:b + 1], frame_keep, planted)
             outs.append(out)
             evals, before, after = evals + n, before + [e0], after + [e1]
         self.stats.calls.append({"t": t, "iterations": evals, "max_error_before": max(before),
@@ -546,9 +595,10 @@ class SpatialGuidance:
         return torch.cat(outs)
 
     def _lbfgs_one(self, mu: torch.Tensor, k: int, target: torch.Tensor, mask: torch.Tensor,
-                   frame_keep: torch.Tensor) -> tuple[torch.Tensor, int, float, float]:
-        """:meth:`_lbfgs` on one sample (``mu [1, T, 263]``): (guided μ, function evaluations,
-        worst error before, after).
+                   frame_keep: torch.Tensor, planted: torch.Tensor | None
+                   ) -> tuple[torch.Tensor, int, float, float]:
+        """:meth:`_lbfgs` on one sample (``mu [1, T, 263]``; ``planted`` from :meth:`planted_feet`):
+        (guided μ, function evaluations, worst error before, after).
 
         The variable is a displacement ``z`` of the guided features: ``μ' = μ + S z`` with
         ``S`` a per-sample temporal Gaussian (``smooth_frames``; identity when 0), plus the
@@ -591,6 +641,8 @@ class SpatialGuidance:
             loss = (dist ** 2).sum()
             if bone_ref is not None:
                 loss = loss + (bone_w * (bone_lengths(joints) - bone_ref) ** 2).sum()
+            if planted is not None:
+                loss = loss + self._contact_loss(joints, planted)
             if self.extra_loss is not None:   # constraint hinges: their worst joins the early exit
                 extra, extra_worst = self.extra_loss(joints, True)
                 loss = loss + extra.sum()
@@ -643,6 +695,9 @@ class SpatialGuidance:
         # [B, 1, 22, 1]: joints with any keyframe; [B, T-2, 1, 1]: second differences of real frames
         controlled = mask.any(-1).any(1).to(base)[:, None, :, None]
         real2 = (real[:, 2:] * real[:, 1:-1] * real[:, :-2])[..., None]
+        planted = self.planted_feet(x0, mask)
+        if planted is not None:
+            planted = planted * (real[:, 1:] * real[:, :-1])
         opt = torch.optim.LBFGS([x], lr=1.0, max_iter=cfg.polish_iters, history_size=10,
                                 line_search_fn="strong_wolfe", tolerance_grad=1e-10, tolerance_change=1e-14)
 
@@ -654,6 +709,8 @@ class SpatialGuidance:
             if cfg.polish_accel > 0:
                 d2 = joints[:, 2:] - 2 * joints[:, 1:-1] + joints[:, :-2]
                 loss = loss + cfg.polish_accel * (controlled * real2 * d2 ** 2).sum()
+            if planted is not None:
+                loss = loss + self._contact_loss(joints, planted)
             if self.extra_loss is not None:   # the constraints hold after the polish too
                 loss = loss + self.extra_loss(joints, True)[0].sum()
             loss.backward()
@@ -663,12 +720,54 @@ class SpatialGuidance:
             opt.step(closure)
         return torch.cat([base + x.detach(), rest], -1)
 
-    def guide_fn(self, target: torch.Tensor, mask: torch.Tensor):
-        """A ``guide_fn(mean, StepInfo) -> mean`` for :func:`omni.diffusion.sample`."""
+    def planted_feet(self, features: torch.Tensor, mask: torch.Tensor) -> torch.Tensor | None:
+        """``[B, T − 1, 4]``: ``contact_weight`` where a foot joint (left ankle, left toe, right
+        ankle, right toe) of the motion ``features [B, T, 263]`` (normalised) is planted between
+        frames t and t + 1 — below ``PLANT_HEIGHT_M`` and moving less than ``PLANT_STEP_M`` (the
+        features' own contact labels allow 4.5 cm a frame: pinning those froze swinging feet,
+        measured on a tired walk) — 0 elsewhere and
+        on a leg any keyframe of ``mask [B, T, 22, 3]`` controls (hip, knee, ankle or toe): a
+        keyed leg must move as its keys say (measured: with its contacts faded out only within
+        ±8 frames of the key, the README kick missed by 8 mm and spiked; the in-between's end
+        poses lost 2 cm). None when ``contact_weight`` is 0."""
+        cfg = self.config
+        weight = cfg.contact_weight if isinstance(cfg, LbfgsGuidance) else 0.0
+        if not weight:
+            return None
+        with torch.no_grad():
+            feet = self.decode(features.detach())[:, :, _CONTACT_JOINTS]                 # [B, T, 4, 3]
+        step = torch.linalg.vector_norm(feet[:, 1:] - feet[:, :-1], dim=-1)
+        contact = (step < PLANT_STEP_M) & (torch.maximum(feet[:, 1:, :, 1], feet[:, :-1, :, 1]) < PLANT_HEIGHT_M)
+        left, right = (~mask[:, :, leg].flatten(1).any(1) for leg in _LEGS)      # [B] legs no key controls
+        free = torch.stack([left, left, right, right], -1)[:, None, :].to(contact.device)
+        return weight * (contact & free).to(features)
+
+    @staticmethod
+    def _contact_loss(joints: torch.Tensor, planted: torch.Tensor) -> torch.Tensor:
+        """Σ planted · (world displacement of that foot joint to the next frame)²."""
+        feet = joints[:, :, _CONTACT_JOINTS]
+        return (planted[..., None] * (feet[:, 1:planted.shape[1] + 1] - feet[:, :planted.shape[1]]) ** 2).sum()
+
+    def guide_fn(self, target: torch.Tensor, mask: torch.Tensor,
+                 contacts: tuple[torch.Tensor, torch.Tensor] | None = None):
+        """A ``guide_fn(mean, StepInfo) -> mean`` for :func:`omni.diffusion.sample`. The samples
+        ``contacts = (features [B, T, 263], which [B] bool)`` names keep those features' planted
+        feet on every step (a real walk laid onto the route alternates its feet); the others
+        keep the step's clean estimate's (``info.x0_hat``) on the late steps only (measured: an
+        early, noisy estimate pinned a tired walk's swinging feet in the air)."""
         target = target.detach()
 
         def fn(mean: torch.Tensor, info: Any) -> torch.Tensor:
-            return self(mean, info.t, info.variance, target.to(mean.device), mask.to(mean.device))
+            late = info.t < self.config.late_threshold and info.x0_hat is not None
+            fixed = (torch.zeros(mean.shape[0], dtype=torch.bool) if contacts is None
+                     else contacts[1].cpu())
+            reference = info.x0_hat if late else None
+            if contacts is not None:
+                walk = contacts[0].to(mean)
+                reference = walk if reference is None else torch.where(fixed[:, None, None].to(mean.device),
+                                                                       walk, reference)
+            return self(mean, info.t, info.variance, target.to(mean.device), mask.to(mean.device),
+                        reference=reference, reference_samples=fixed | late)
 
         return fn
 

@@ -48,7 +48,7 @@ import torch
 
 from omni.control import ControlSpec
 from omni.diffusion import ClassifierFreeDenoiser, GaussianDiffusion, SamplingCancelled, StepInfo, sample
-from omni.guidance import RuleGuidance, SpatialGuidance
+from omni.guidance import RuleGuidance, SpatialGuidance, fill_short_gaps
 from omni.motion import skeleton as sk
 from omni.motion.normalization import FeatureNorm, HintNorm
 from omni.motion.representation import TARGET_OFFSETS, features_to_joints
@@ -62,6 +62,14 @@ __all__ = ["OmniControlPipeline", "GenerationResult", "GenerationCancelled", "PR
 PRESETS: dict[str, SamplingConfig] = SAMPLING_PRESETS
 MAX_SAMPLES = 64
 RETRIEVAL_MARGIN = 0.05      # clips within this caption similarity of the best are equally good starts
+# route_legs: the legs of a walk laid onto a pelvis route are inpainted on every step but this
+# last share of them, where the network harmonises them with the body it made around them.
+ROUTE_LEGS_RELEASE = 0.0
+
+
+def _walked(known: tuple[torch.Tensor, torch.Tensor] | None) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """Guidance's foot contacts for the walked samples of ``sample(known=…)``: their walk's own."""
+    return None if known is None else (known[0], known[1].flatten(1).any(1))
 
 
 def sample_generators(seed: int, num_samples: int) -> list[torch.Generator]:
@@ -301,7 +309,8 @@ class OmniControlPipeline:
                              "(python -m omni build-bank --checkpoint DIR --data DIR)")
         settings = {"sampler": config.sampler, "steps": config.steps, "cfg_scale": config.cfg_scale,
                     "eta": config.eta, "realism": config.realism, "foot_cleanup": bool(cleanup),
-                    "init": init, "init_strength": float(config.init_strength), "init_fit": config.init_fit}
+                    "init": init, "init_strength": float(config.init_strength), "init_fit": config.init_fit,
+                    "route_legs": config.route_legs and init == "retrieval"}
         return spec, n, settings, config.guidance
 
     # ------------------------------------------------------------------ generate
@@ -379,17 +388,20 @@ class OmniControlPipeline:
             init_x0, init_report = self.retrieval_init(text, n, nb, int(seed), frames, *fit)
             start = max(0, min(diffusion.num_timesteps - 1,
                                int(round(settings["init_strength"] * diffusion.num_timesteps)) - 1))
+        known = self._walked_legs(init_x0, init_report, [n] * nb) if settings["route_legs"] else None
+        guide_keys = fill_short_gaps(target, mask)    # what guidance pulls: a path keyed every other frame, filled
         try:
             x0 = sample(denoiser, (nb, frames, self.config.num_features), diffusion, init=init_x0, start=start,
+                        known=known, known_until=int(ROUTE_LEGS_RELEASE * diffusion.num_timesteps),
                         sampler=settings["sampler"], eta=float(settings["eta"]),
-                        guide_fn=guide.guide_fn(target, mask) if use_guide else None,
+                        guide_fn=guide.guide_fn(*guide_keys, _walked(known)) if use_guide else None,
                         guide_on="x_t" if gcfg is not None and gcfg.variable == "x_t" else "mean",
                         callback=callback if (progress is not None or should_stop is not None) else None,
                         generator=generator, device=dev)
         except SamplingCancelled as err:
             raise GenerationCancelled(str(err)) from err
         if guide is not None and gcfg.polish_iters:
-            x0 = torch.cat([guide.polish(x0[:, :n], target[:, :n], mask[:, :n]), x0[:, n:]], 1)
+            x0 = torch.cat([guide.polish(x0[:, :n], guide_keys[0][:, :n], guide_keys[1][:, :n]), x0[:, n:]], 1)
         with torch.no_grad():
             features = self.feature_norm.denormalize(x0[:, :n])
             joints = features_to_joints(features)
@@ -485,25 +497,29 @@ class OmniControlPipeline:
         denoiser = ClassifierFreeDenoiser(self.model, emb, model_hint, model_mask,
                                           scale=float(settings["cfg_scale"]), frame_mask=frame_mask)
         guide = SpatialGuidance(gcfg, self.feature_norm, self.hint_norm) if gcfg is not None else None
-        guide_fn = guide.guide_fn(guide.targets_from_hint(hint, mask), mask) if guide and bool(mask.any()) else None
         generator = sample_generators(seed, b)
         diffusion = self.diffusion(settings["steps"])
-        init_x0, start = None, None
+        init_x0, start, known = None, None, None
         if settings["init"] == "retrieval":  # each sample from the clip that best matches its text and control
             goals = self.hint_norm.denormalize(hint.cpu()).numpy()   # metres, for the clips' control fit
             fit = settings["init_fit"]
-            init_x0 = torch.cat([self.retrieval_init(text, int(n), 1, int(seed) + i, frames,
-                                                     goals[i, :n] if fit else None,
-                                                     mask[i, :n].cpu().numpy() if fit else None)[0]
-                                 for i, (text, n) in enumerate(zip(texts, lens.tolist()))])
+            picks = [self.retrieval_init(text, int(n), 1, int(seed) + i, frames, goals[i, :n] if fit else None,
+                                         mask[i, :n].cpu().numpy() if fit else None)
+                     for i, (text, n) in enumerate(zip(texts, lens.tolist()))]
+            init_x0 = torch.cat([x for x, _ in picks])
             start = max(0, min(diffusion.num_timesteps - 1,
                                int(round(settings["init_strength"] * diffusion.num_timesteps)) - 1))
+            if settings["route_legs"]:
+                known = self._walked_legs(init_x0, [r[0] for _, r in picks], lens.tolist())
+        guide_keys = fill_short_gaps(guide.targets_from_hint(hint, mask), mask) if guide else None
+        guide_fn = guide.guide_fn(*guide_keys, _walked(known)) if guide and bool(mask.any()) else None
         x0 = sample(denoiser, (b, frames, self.config.num_features), diffusion, init=init_x0, start=start,
                     sampler=settings["sampler"], eta=float(settings["eta"]),
                     guide_fn=guide_fn, guide_on="x_t" if gcfg is not None and gcfg.variable == "x_t" else "mean",
-                    generator=generator, device=dev)
+                    generator=generator, device=dev, known=known,
+                    known_until=int(ROUTE_LEGS_RELEASE * diffusion.num_timesteps))
         if guide is not None and gcfg.polish_iters:
-            x0 = guide.polish(x0, guide.targets_from_hint(hint, mask), mask, frame_mask)
+            x0 = guide.polish(x0, *guide_keys, frame_mask)
         if frame_mask is not None:
             x0 = x0 * frame_mask[..., None]  # frames past a length were never seen: report zeros
         return x0
@@ -531,8 +547,31 @@ class OmniControlPipeline:
             feats = joints_to_features(window)  # (length, 263), re-origined and facing +z
             out[i, :length] = torch.as_tensor(self.feature_norm.normalize(feats), dtype=torch.float32)
             report.append({"clip": bank.clip_ids[pick.clip], "mirrored": pick.mirror, "caption": pick.caption,
-                           "score": round(pick.score, 4), **pick.fit, "window": how})
+                           "score": round(pick.score, 4), **pick.fit, "window": how,
+                           "walked": pick.path is not None, "borrowed": pick.borrowed})
         return out.to(self.device), report
+
+    @staticmethod
+    def _walked_legs(init_x0: torch.Tensor | None, report: list[dict[str, Any]] | None, lengths: list[int]
+                     ) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """``sample(known=…)`` for the samples whose start is a real walk laid onto their pelvis
+        route and borrowed from another kind of motion (the prompt's own clips do not walk it, so
+        the network, following the prompt, would turn it into a glide; a walking prompt keeps its
+        own gait, measured: pasted, a tired walk's feet floated and sank): the walk's legs and
+        root (``skeleton.LOWER_BODY``) on the sample's real frames
+        (``lengths``, one per sample), but not the root's height, which is the route's (a walk's
+        pelvis is ~0.95 m, the official circle's 0.8 m: pasting the walk's made the guidance pull
+        every keyed frame down alone, a 5 cm zig-zag); None if no start is."""
+        kept = [r["walked"] and r["borrowed"] for r in report]
+        if init_x0 is None or not any(kept):
+            return None
+        where = torch.zeros(init_x0.shape, dtype=torch.bool, device=init_x0.device)
+        legs = torch.tensor([f for f in sk.joint_features(sk.LOWER_BODY) if f != sk.ROOT_Y.start],
+                            device=init_x0.device)
+        for i, (keep, n) in enumerate(zip(kept, lengths)):
+            if keep:
+                where[i, :n, legs] = True
+        return init_x0, where
 
     @property
     def generates_per_length(self) -> bool:

@@ -60,7 +60,8 @@ class Match:
 class Start:
     """A clip to start sampling from (:meth:`RetrievalBank.starts`): bank clip, mirrored, first
     frame (None: any; -1: time-stretched), the pelvis route to lay it onto (or None), caption
-    similarity, best caption, and how well it fits the control."""
+    similarity, best caption, how well it fits the control, and whether it is a walk borrowed
+    from another kind of motion because none of the prompt's own clips walks the route."""
 
     clip: int
     mirror: bool
@@ -69,6 +70,7 @@ class Start:
     score: float
     caption: str
     fit: dict[str, float]
+    borrowed: bool = False
 
 
 def stretch(joints: np.ndarray, frames: int) -> np.ndarray:
@@ -318,6 +320,7 @@ class RetrievalBank:
         # "walking" and a walk under "waving" when the control's fit outweighed the words).
         shortlist = text >= text.max() - TEXT_SHORTLIST_MARGIN
         listed = np.flatnonzero(shortlist.any(1))
+        borrowed = False
         if path is None:
             fit, begin = self.control_fit(np.asarray(target), np.asarray(mask), length, clips=listed)
             if not fit[shortlist].min() <= MAX_FIT_M:
@@ -329,7 +332,8 @@ class RetrievalBank:
         else:
             fit, begin = self.pace_fit(path, clips=listed)
             name = "pace_cost"
-            if fit[shortlist].min() <= MAX_PACE_COST:
+            borrowed = not fit[shortlist].min() <= MAX_PACE_COST
+            if not borrowed:
                 score = np.where(shortlist, text - fit / PATH_PACE_SCALE, -np.inf)
             else:
                 # a route none of the prompt's clips can walk (a violinist on a circle) is walked
@@ -340,7 +344,8 @@ class RetrievalBank:
         order = order[score.flat[order] >= score.flat[order[0]] - margin]
         return [Start(int(o) // 2, bool(o % 2), int(begin.flat[o]), path, float(text.flat[o]),
                       self.captions[int(caption.flat[o])] if caption.flat[o] >= 0 else "",
-                      {name: round(float(fit.flat[o]), 4)}) for o in order]
+                      {name: round(float(fit.flat[o]), 4)}, borrowed=borrowed)
+                for o in order]
 
     def window(self, start: Start, length: int, rng: np.random.Generator) -> tuple[np.ndarray, str]:
         """``(length + 1, 22, 3)`` joints of a :class:`Start` and how they were cut: laid onto its

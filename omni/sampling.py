@@ -37,10 +37,11 @@ OVERRIDES: dict[str, str | None] = {
     "guidance_tol": "tol", "guidance_variable": "variable", "zero_frame0": "zero_frame0",
     "guidance_smooth_frames": "smooth_frames", "guidance_bone_weight": "bone_weight",
     "guidance_despike_frames": "despike_frames", "guidance_polish_iters": "polish_iters",
-    "guidance_polish_accel": "polish_accel",
+    "guidance_polish_accel": "polish_accel", "guidance_contact_weight": "contact_weight",
     "realism": None, "foot_cleanup": None, "init": None, "init_strength": None, "init_fit": None,
+    "route_legs": None,
 }
-_OWN = ("cfg_scale", "sampler", "eta", "realism", "init", "init_strength", "init_fit")   # SamplingConfig fields
+_OWN = ("cfg_scale", "sampler", "eta", "realism", "init", "init_strength", "init_fit", "route_legs")   # SamplingConfig fields
 
 
 def _number(value: Any, name: str) -> float:
@@ -60,6 +61,9 @@ class SamplingConfig:
     init: Literal["noise", "retrieval", "auto"] = "auto"
     init_strength: float = DEFAULT_INIT_STRENGTH   # retrieval / auto only
     init_fit: bool = True               # retrieval / auto: the control, not only the prompt, picks the clip
+    # retrieval / auto: a start that is a real walk laid onto the pelvis route keeps its legs (they
+    # are inpainted while the network makes the rest of the body for the prompt around them)
+    route_legs: bool = True
     realism: bool = True                # False: the network sees no hint (spatial guidance still acts)
 
     def __post_init__(self) -> None:
@@ -84,6 +88,10 @@ class SamplingConfig:
             raise ValueError(f"init_fit: must be True or False, got {self.init_fit!r}")
         if self.init == "noise" and not self.init_fit:
             raise ValueError("init_fit: only a retrieval start reads it (init is 'noise')")
+        if not isinstance(self.route_legs, bool):
+            raise ValueError(f"route_legs: must be True or False, got {self.route_legs!r}")
+        if self.init == "noise" and not self.route_legs:
+            raise ValueError("route_legs: only a retrieval start reads it (init is 'noise')")
         if not isinstance(self.realism, bool):
             raise ValueError(f"realism: must be True or False, got {self.realism!r}")
         if self.guidance is not None and not isinstance(self.guidance, RuleGuidance):
@@ -109,6 +117,8 @@ class SamplingConfig:
             own["init_strength"] = DEFAULT_INIT_STRENGTH
         if own.get("init") == "noise" and "init_fit" not in own:
             own["init_fit"] = True
+        if own.get("init") == "noise" and "route_legs" not in own:
+            own["route_legs"] = True
         guidance = self.guidance
         if "guidance" in overrides:
             guidance = _guidance(overrides["guidance"])
@@ -123,6 +133,7 @@ class SamplingConfig:
     def to_dict(self) -> dict[str, Any]:
         return {"steps": self.steps, "sampler": self.sampler, "cfg_scale": self.cfg_scale, "eta": self.eta,
                 "init": self.init, "init_strength": self.init_strength, "init_fit": self.init_fit,
+                "route_legs": self.route_legs,
                 "realism": self.realism,
                 "guidance": None if self.guidance is None else self.guidance.to_dict()}
 

@@ -52,22 +52,28 @@ def speed_section(d: dict) -> list[str]:
 
 
 def control_section(d: dict) -> list[str]:
+    settings = list(dict.fromkeys(r["setting"] for r in d["rows"]))
     out = ["## Control that moves the body, not one frame", "",
            "`.venv/bin/python benchmarks/control_quality.py --checkpoint omni/weights/default "
-           "--settings keyframes_only,default --seeds " + str(d["seeds"]) + " --out docs/results/control_quality.json "
-           "--png docs/results/control_quality.png` — `keyframes_only` is the previous default (L-BFGS on the "
-           "keyframe error alone), `default` today's (smooth correction, rigid bones near keys, despiking, polish). "
+           f"--settings {','.join(settings)} --seeds " + str(d["seeds"]) + " --out docs/results/control_quality.json "
+           "--png docs/results/control_quality.png` — `keyframes_only` is the first default (L-BFGS on the "
+           "keyframe error alone), `no_route_legs` today's guidance without route legs, "
+           "`default` today's (smooth correction, rigid bones near keys, despiking, polish; a path keyed every "
+           "other frame is filled in; a route walked by a borrowed walk keeps its legs). "
            "A keyframe *spikes* when the controlled joint's second difference there exceeds max(3 cm, 1.5 × its "
            "95th percentile in real clips); *neighbour error* is the 95th percentile distance from the target one "
-           "frame before / after a keyframe.", "",
+           "frame before / after a keyframe; *foot alt./s* how often the supporting foot changes sides (a real "
+           "walk ≈ 2, a glide 0); *skating* is the official ratio (a toe below 5 cm moving faster than 0.5 m/s, "
+           "so a low swing foot counts too).", "",
            *_header("scenario", "setting", "mean err (m)", "max err (m)", "keyframes that spike",
                     "max accel at key (m)", "neighbour err (m)", "bone CV", "mean accel (m/s²)", "skating",
-                    "s / sample")]
+                    "foot alt./s", "s / sample")]
     for r in d["rows"]:
         out.append(f"| {r['scenario']} | {r['setting']} | {_f(r['mean_error_m'], 4)} | {_f(r['max_error_m'], 4)} | "
                    f"{_f(r['keyframe_spike_share'], 2)} | {_f(r['max_keyframe_accel_m'], 3)} | "
                    f"{_f(r['neighbor_error_m'], 3)} | {_f(r['bone_length_cv'], 3)} | {_f(r['mean_acceleration'], 2)} | "
-                   f"{_f(r['foot_skating_ratio'], 2)} | {_f(r['s_per_sample'], 2)} |")
+                   f"{_f(r['foot_skating_ratio'], 2)} | {_f(r.get('contact_alternations_per_s'), 2)} | "
+                   f"{_f(r['s_per_sample'], 2)} |")
     if (RESULTS / "control_quality.png").is_file():
         out += ["", "![controlled joints around their keyframes](results/control_quality.png)"]
     return out + [""]

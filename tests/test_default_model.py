@@ -86,3 +86,20 @@ def test_shipped_model_variation_is_its_own_run(pipe):
     assert two.settings["init"] == "retrieval"
     assert two.settings["retrieved"][1] == alone.settings["retrieved"][0]
     assert np.array_equal(two.joints[1], alone.joints[0])
+
+
+def test_shipped_model_walks_a_sketched_route(pipe):
+    """Official demo 1 (a violinist's pelvis on a dense circle): the start is a real walk laid
+    onto the circle and, with route_legs, its legs stay a walk (the supporting foot changes sides)
+    while the network makes the body for the prompt; without them the legs glide round."""
+    import json
+    from pathlib import Path
+
+    from omni.eval.realism import contact_alternations_per_s
+
+    data = json.loads((Path(__file__).resolve().parents[1] / "examples" / "pelvis_circle.json").read_text())
+    walked = pipe.generate(data["prompt"], control=data["control"], seed=0, preset="default")
+    glide = pipe.generate(data["prompt"], control=data["control"], seed=0, preset="default", route_legs=False)
+    assert walked.settings["route_legs"] and walked.settings["retrieved"][0]["borrowed"]
+    assert contact_alternations_per_s(walked.joints[0]) > 1.0 > contact_alternations_per_s(glide.joints[0])
+    assert walked.metrics[0]["mean_error_m"] < 0.05, walked.metrics[0]

@@ -137,3 +137,23 @@ def test_cfg_wrapper_on_a_tiny_cmdm():
         assert not torch.allclose(cond, unc, atol=1e-4)
         # the hint is present in the unconditional pass (CFG is over text only)
         assert not torch.allclose(unc, model(x, t, txt, hint, torch.zeros_like(mask), uncond=True), atol=1e-5)
+
+
+def test_known_features_are_inpainted(d):
+    """sample(known=(x0, where)): with known_until 0 the result equals x0 where known (no guide);
+    released for the last steps, the network's own output decides there."""
+    r = d.respace(8)
+    shape = (2, 5, 4)
+    known_x0 = torch.full(shape, 0.7)
+    where = torch.zeros(shape, dtype=torch.bool)
+    where[0, :, :2] = True                                   # sample 0, two features
+    gen = [torch.Generator().manual_seed(i) for i in range(2)]
+    out = sample(_toy_denoiser, shape, r, known=(known_x0, where), generator=gen)
+    assert torch.equal(out[where], known_x0[where])
+    free = sample(_toy_denoiser, shape, r, generator=[torch.Generator().manual_seed(i) for i in range(2)])
+    assert not torch.allclose(free[where], known_x0[where])
+    released = sample(_toy_denoiser, shape, r, known=(known_x0, where), known_until=3,
+                      generator=[torch.Generator().manual_seed(i) for i in range(2)])
+    assert not torch.equal(released[where], known_x0[where])
+    with pytest.raises(ValueError, match="known"):
+        sample(_toy_denoiser, shape, r, known=(known_x0, where.float()))

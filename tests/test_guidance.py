@@ -216,3 +216,54 @@ def test_training_guidance(norms):
     grad, = torch.autograd.grad(keyframe_errors(g.decode(x), target, mask).sum(), x)
     grad[:, 0] = 0
     assert torch.allclose(one, x_t - 0.5 * 0.01 * grad, atol=1e-6)
+
+
+def test_contact_weight_keeps_a_planted_foot_planted(norms, reference_dir):
+    """A real walk's pelvis pulled 30 cm sideways moves the root, and the features carry every
+    joint relative to the root: without the contact term the planted feet slide with it, with it
+    (the walk itself as the reference for which feet are planted) they stay."""
+    from omni.motion import skeleton as sk
+    from omni.motion.representation import joints_to_features
+
+    fn, hn = norms
+    walk = np.load(reference_dir / "humanml3d" / "new_joints_012314.npy").astype(np.float64)[:61]
+    mu = torch.as_tensor(fn.normalize(joints_to_features(walk)), dtype=torch.float32)[None]   # [1, 60, 263]
+    base = LbfgsGuidance(iters_early=60, zero_frame0=False, smooth_frames=8.0)
+    plain = SpatialGuidance(base, fn, hn)
+    start = plain.decode(mu)
+    target, mask = start.clone(), torch.zeros(1, 60, 22, 3, dtype=torch.bool)
+    target[0, 30, 0, 0] += 0.3
+    mask[0, 30, 0] = True
+    planted = SpatialGuidance(base.replace(contact_weight=10.0), fn, hn).planted_feet(mu, mask)[0]
+    assert planted.any(-1).float().mean() > 0.5                  # a walk has a foot down most of the time
+    slide = {}
+    for weight in (0.0, 10.0):
+        g = SpatialGuidance(base.replace(contact_weight=weight), fn, hn)
+        out = g.decode(g(mu, 5, 1e-4, target, mask, reference=mu))
+        assert keyframe_errors(out, target, mask).max() < 0.02, weight
+        feet = out[0, :, [*sk.FOOT_LEFT, *sk.FOOT_RIGHT]]
+        step = (feet[1:] - feet[:-1]).norm(dim=-1)               # [59, 4]
+        slide[weight] = float(step[planted > 0].mean())          # how far planted joints move a frame
+    assert slide[10.0] < 0.5 * slide[0.0], slide
+    assert SpatialGuidance(base, fn, hn).planted_feet(mu, mask) is None       # off by default
+    kicked = mask.clone()
+    kicked[0, 40, sk.FOOT_LEFT[1]] = True                       # a keyed leg moves as its keys say
+    weights = SpatialGuidance(base.replace(contact_weight=10.0), fn, hn).planted_feet(mu, kicked)[0]
+    assert (weights[:, :2] == 0).all() and torch.equal(weights[:, 2:], planted[:, 2:])
+
+
+def test_a_path_keyed_every_other_frame_is_filled():
+    """fill_short_gaps: a one-frame hole between keys is keyed by interpolation, per axis; a
+    sparse key stays alone."""
+    from omni.guidance import fill_short_gaps
+
+    target = torch.zeros(1, 12, 22, 3)
+    mask = torch.zeros(1, 12, 22, 3, dtype=torch.bool)
+    mask[0, [0, 2, 4], 0, 1] = True                  # pelvis y every other frame
+    target[0, [0, 2, 4], 0, 1] = torch.tensor([0.8, 1.0, 0.9])
+    mask[0, [2, 9], 21] = True                       # a wrist keyed at 2 and 9: far apart
+    target[0, [2, 9], 21] = 1.2
+    t, m = fill_short_gaps(target, mask)
+    assert m[0, :5, 0, 1].all() and not m[0, 5:, 0, 1].any() and not m[0, :, 0, [0, 2]].any()
+    assert t[0, 1, 0, 1] == pytest.approx(0.9) and t[0, 3, 0, 1] == pytest.approx(0.95)
+    assert torch.equal(m[0, :, 21], mask[0, :, 21]) and torch.equal(t[0, :, 21], target[0, :, 21])

@@ -305,3 +305,15 @@ def test_bad_inputs_raise_value_error(ref):
         FeatureNorm.from_dir("/nonexistent-dir")
     with pytest.raises(ValueError, match="mirror|shape"):
         mirror_joints(np.zeros((4, 21, 3)))
+
+
+def test_joint_features_of_the_lower_body():
+    """The features of the legs and root: 4 root + 8 joints x (3 ric + 6 rot6d) + 9 x 3 local
+    velocities + the 4 foot contacts; the upper body's are not among them."""
+    from omni.motion import skeleton as sk
+
+    legs = sk.joint_features(sk.LOWER_BODY)
+    assert len(legs) == 4 + 8 * 9 + 9 * 3 + 4 == 107 and len(set(legs)) == 107
+    assert set(range(259, 263)) <= set(legs) and set(range(4)) <= set(legs)
+    wrist = sk.JOINT_INDEX["right_wrist"]
+    assert not set(sk.joint_features((wrist,), root=False)) & set(legs)

@@ -92,7 +92,7 @@ CHANGES = {
     "paper": {"scale": 5.0, "min_variance": 1e-4, "divide_by_keyframes": False},
     "adam": {"lr": 0.2, "lr_late": 0.01, "lr_decay": 0.1},
     "normalized": {"lr": 0.2, "lr_late": 0.01, "lr_decay": 0.1},
-    "lbfgs": {"smooth_frames": 4.0, "bone_weight": 1.0, "despike_frames": 1.5},
+    "lbfgs": {"smooth_frames": 4.0, "bone_weight": 1.0, "despike_frames": 1.5, "contact_weight": 10.0},
 }
 # the fields every rule reads, changed so that they act on one of the two steps guided below
 # (t = 2 late, t = 7 early with T_s = 5): K_e, K_l, T_s 8 (t = 7 turns late), frame 0 (a pelvis
@@ -104,7 +104,10 @@ COMMON = {"iters_early": 1, "iters_late": 2, "late_threshold": 8, "zero_frame0":
 def _guided(cfg: RuleGuidance, norms, mu, target, mask) -> torch.Tensor:
     """μ guided at a late step (t = 2) and an early one (t = 7), side by side."""
     g = SpatialGuidance(cfg, *norms)
-    return torch.cat([g(mu, t, 1e-3, target, mask) for t in (2, 7)])
+    # a start for the contact term's planted feet: μ with its toes on the floor and still
+    reference = mu.clone()
+    reference[..., 4:67] = torch.as_tensor((-norms[0].mean[4:67] / norms[0].std[4:67]), dtype=mu.dtype)
+    return torch.cat([g(mu, t, 1e-3, target, mask, reference=reference) for t in (2, 7)])
 
 
 @pytest.mark.parametrize("rule", list(RULE_CONFIGS))

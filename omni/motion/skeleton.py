@@ -99,6 +99,24 @@ FEATURE_GROUPS: tuple[tuple[str, slice], ...] = (
     ("root_rot_vel", ROOT_ROT_VEL), ("root_lin_vel", ROOT_LIN_VEL), ("root_y", ROOT_Y),
     ("ric", RIC), ("rot6d", ROT6D), ("local_vel", LOCAL_VEL), ("foot_contact", FOOT_CONTACT),
 )
+# The legs and the root: what walks (pelvis, hips, knees, ankles, toes).
+LOWER_BODY: tuple[int, ...] = (0, 1, 2, 4, 5, 7, 8, 10, 11)
+
+
+def joint_features(joints: tuple[int, ...], root: bool = True) -> tuple[int, ...]:
+    """The indices of the 263-d features that describe ``joints``: their ric positions, 6-D
+    rotations and local velocities, the foot contacts of any foot joint, and (``root``) the root's
+    4 features."""
+    out = list(range(4)) if root else []
+    for j in sorted(set(joints)):
+        if j > 0:   # the pelvis has no ric / rot6d entry (it is the root)
+            out += range(RIC.start + 3 * (j - 1), RIC.start + 3 * j)
+            out += range(ROT6D.start + 6 * (j - 1), ROT6D.start + 6 * j)
+        out += range(LOCAL_VEL.start + 3 * j, LOCAL_VEL.start + 3 * j + 3)
+    for k, j in enumerate((*FOOT_LEFT, *FOOT_RIGHT)):
+        if j in joints:
+            out.append(FOOT_CONTACT.start + k)
+    return tuple(sorted(set(out)))
 
 
 def joint_index(name_or_index: str | int) -> int:
