@@ -249,15 +249,22 @@ def add_contact(controls: Any, kind: Any, point: Any, facing: Any, joint: Any, s
         parse_contacts([contact], total_frames, "contact")
     except ValueError as err:
         raise ValueError(str(err).replace("contact[0]", "contact", 1)) from None
+    data = _controls_with_list(controls, "contacts")
+    data["contacts"].append(contact)
+    return json.dumps(data, indent=1)
+
+
+def _controls_with_list(controls: Any, key: str) -> dict[str, Any]:
+    """The global controls JSON (blank: ``{}``) as an object with a list under ``key``."""
     text = (controls or "").strip()
     try:
         data = json.loads(text) if text else {}
     except json.JSONDecodeError as e:
         raise ValueError(f"keyframes & constraints: malformed JSON at line {e.lineno}: {e.msg}") from None
-    if not isinstance(data, dict) or not isinstance(data.get("contacts", []), list):
-        raise ValueError("keyframes & constraints: expected an object whose contacts are a list")
-    data.setdefault("contacts", []).append(contact)
-    return json.dumps(data, indent=1)
+    if not isinstance(data, dict) or not isinstance(data.get(key, []), list):
+        raise ValueError(f"keyframes & constraints: expected an object whose {key} are a list")
+    data.setdefault(key, [])
+    return data
 
 
 KEEP_OUT = {"type": "no_penetration", "joints": "all", "radius": 0.03}
@@ -265,14 +272,8 @@ KEEP_OUT = {"type": "no_penetration", "joints": "all", "radius": 0.03}
 
 def add_keep_out(controls: Any) -> str:
     """The global controls JSON with :data:`KEEP_OUT` (every joint 3 cm clear of the scene) once."""
-    text = (controls or "").strip()
-    try:
-        data = json.loads(text) if text else {}
-    except json.JSONDecodeError as e:
-        raise ValueError(f"keyframes & constraints: malformed JSON at line {e.lineno}: {e.msg}") from None
-    if not isinstance(data, dict) or not isinstance(data.get("constraints", []), list):
-        raise ValueError("keyframes & constraints: expected an object whose constraints are a list")
-    if KEEP_OUT not in data.setdefault("constraints", []):
+    data = _controls_with_list(controls, "constraints")
+    if KEEP_OUT not in data["constraints"]:
         data["constraints"].append(dict(KEEP_OUT))
     return json.dumps(data, indent=1)
 
