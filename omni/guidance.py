@@ -251,17 +251,21 @@ class LbfgsGuidance(RuleGuidance):
     foot (its foot-contact features) of that foot's world displacement² to the next frame, in
     the guidance and the polish. Spatial guidance meets a pelvis target by moving the root, and
     the features carry every joint relative to the root, so without it the planted feet slide
-    with the root: a dense pelvis path turned a real walk into a glide (measured)."""
+    with the root: a dense pelvis path turned a real walk into a glide (measured).
+    fill_gaps: up to this many unkeyed frames between two keys of a joint's axis are keyed too,
+    linearly interpolated (:func:`fill_short_gaps`), in the guidance and the polish."""
     rule: ClassVar[str] = "lbfgs"
     smooth_frames: float = 0.0
     bone_weight: float = 0.0
     despike_frames: float = 0.0
     contact_weight: float = 0.0
+    fill_gaps: int = 0
 
     def _validate(self, owner: str) -> None:
         super()._validate(owner)
         for name in ("smooth_frames", "bone_weight", "despike_frames", "contact_weight"):
             _check_number(owner, name, getattr(self, name))
+        _check_int(owner, "fill_gaps", self.fill_gaps)
 
 
 RULE_CONFIGS: dict[str, type[RuleGuidance]] = {
@@ -294,7 +298,7 @@ def make_guidance(rule: str = "lbfgs", **settings: Any) -> RuleGuidance:
 # contact_weight stays 0: measured side by side (benchmarks/control_quality.py `contacts10`), it
 # halved nothing a viewer sees (pelvis circle skating unchanged, a tired walk's feet alternate more
 # but skate more, the README kick skates less).
-SPIKE_FREE = {"smooth_frames": 8.0, "bone_weight": 1.0, "despike_frames": 1.5, "polish_iters": 60}
+SPIKE_FREE = {"smooth_frames": 8.0, "bone_weight": 1.0, "despike_frames": 1.5, "polish_iters": 60, "fill_gaps": 1}
 GUIDANCE_PRESETS: dict[str, RuleGuidance] = {
     # The official inference exactly (use with T = 1000 DDPM steps): K_e 10, K_l 500, T_s 10,
     # τ = 20·max(Σ_t, 0.01)/V, frame-0 gradient zeroed, guiding μ_t, no early exit.
@@ -386,13 +390,13 @@ def keyframe_window(mask: torch.Tensor, width: float) -> torch.Tensor:
     return torch.exp(-0.5 * (dist.min(-1).values / width) ** 2)
 
 
-def fill_short_gaps(target: torch.Tensor, mask: torch.Tensor, gap: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
+def fill_short_gaps(target: torch.Tensor, mask: torch.Tensor, gap: int) -> tuple[torch.Tensor, torch.Tensor]:
     """A path keyed every other frame is a path: per joint and axis, up to ``gap`` unkeyed frames
     between two keys are keyed too, linearly interpolated (``target`` metres / ``mask`` bool
     ``[B, T, 22, 3]``). Guidance pulling only every other frame left a 3-5 cm zig-zag on a dense
-    pelvis circle (measured); sparse keys are untouched. Not wider: filling the spiral preset's
-    keys every 4th frame removed its zig-zag but forced its ±20 cm pelvis bob onto every frame,
-    and the bones stretched (CV 8 % -> 19 %, measured)."""
+    pelvis circle (measured); sparse keys are untouched. The presets use ``gap`` 1, not wider:
+    filling the spiral preset's keys every 4th frame removed its zig-zag but forced its ±20 cm
+    pelvis bob onto every frame, and the bones stretched (CV 8 % -> 19 %, measured)."""
     keyed = mask.permute(0, 2, 3, 1).reshape(-1, mask.shape[1]).cpu().numpy()       # [B·22·3, T]
     values = target.permute(0, 2, 3, 1).reshape(-1, mask.shape[1]).detach().cpu().numpy().copy()
     filled = keyed.copy()
@@ -502,6 +506,7 @@ class SpatialGuidance:
         term). Returns a detached tensor; inputs are not modified.
         """
         mask = self._check(mu, target, mask)
+        target, mask = self._keys(target, mask)
         cfg = self.config
         k = cfg.iterations(int(t)) if iterations is None else int(iterations)
         active_samples = mask.flatten(1).any(1)                # samples with any keyframe
@@ -677,6 +682,7 @@ class SpatialGuidance:
         · Σ Δ². Works without keyframes too. One problem per sample (as :meth:`_lbfgs`)."""
         if self.config.polish_iters == 0:
             return x0
+        target, mask = self._keys(target, mask)
         return torch.cat([self._polish_one(x0[b:b + 1], target[b:b + 1], mask[b:b + 1],
                                            None if frame_mask is None else frame_mask[b:b + 1])
                           for b in range(x0.shape[0])])
@@ -719,6 +725,11 @@ class SpatialGuidance:
         with torch.enable_grad():
             opt.step(closure)
         return torch.cat([base + x.detach(), rest], -1)
+
+    def _keys(self, target: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The keyframes guidance pulls: ``fill_gaps`` (L-BFGS) fills short holes in a path."""
+        gaps = self.config.fill_gaps if isinstance(self.config, LbfgsGuidance) else 0
+        return fill_short_gaps(target, mask, gaps) if gaps else (target, mask)
 
     def planted_feet(self, features: torch.Tensor, mask: torch.Tensor) -> torch.Tensor | None:
         """``[B, T − 1, 4]``: ``contact_weight`` where a foot joint (left ankle, left toe, right

@@ -48,7 +48,7 @@ import torch
 
 from omni.control import ControlSpec
 from omni.diffusion import ClassifierFreeDenoiser, GaussianDiffusion, SamplingCancelled, StepInfo, sample
-from omni.guidance import RuleGuidance, SpatialGuidance, fill_short_gaps
+from omni.guidance import RuleGuidance, SpatialGuidance
 from omni.motion import skeleton as sk
 from omni.motion.normalization import FeatureNorm, HintNorm
 from omni.motion.representation import TARGET_OFFSETS, features_to_joints
@@ -62,11 +62,6 @@ __all__ = ["OmniControlPipeline", "GenerationResult", "GenerationCancelled", "PR
 PRESETS: dict[str, SamplingConfig] = SAMPLING_PRESETS
 MAX_SAMPLES = 64
 RETRIEVAL_MARGIN = 0.05      # clips within this caption similarity of the best are equally good starts
-# route_legs: the legs of a walk laid onto a pelvis route are inpainted on every step but this
-# last share of them, where the network harmonises them with the body it made around them.
-ROUTE_LEGS_RELEASE = 0.0
-
-
 def _walked(known: tuple[torch.Tensor, torch.Tensor] | None) -> tuple[torch.Tensor, torch.Tensor] | None:
     """Guidance's foot contacts for the walked samples of ``sample(known=…)``: their walk's own."""
     return None if known is None else (known[0], known[1].flatten(1).any(1))
@@ -389,19 +384,18 @@ class OmniControlPipeline:
             start = max(0, min(diffusion.num_timesteps - 1,
                                int(round(settings["init_strength"] * diffusion.num_timesteps)) - 1))
         known = self._walked_legs(init_x0, init_report, [n] * nb) if settings["route_legs"] else None
-        guide_keys = fill_short_gaps(target, mask)    # what guidance pulls: a path keyed every other frame, filled
         try:
             x0 = sample(denoiser, (nb, frames, self.config.num_features), diffusion, init=init_x0, start=start,
-                        known=known, known_until=int(ROUTE_LEGS_RELEASE * diffusion.num_timesteps),
+                        known=known,   # on every step: released for the last tenth, the root drifted 0.8 m
                         sampler=settings["sampler"], eta=float(settings["eta"]),
-                        guide_fn=guide.guide_fn(*guide_keys, _walked(known)) if use_guide else None,
+                        guide_fn=guide.guide_fn(target, mask, _walked(known)) if use_guide else None,
                         guide_on="x_t" if gcfg is not None and gcfg.variable == "x_t" else "mean",
                         callback=callback if (progress is not None or should_stop is not None) else None,
                         generator=generator, device=dev)
         except SamplingCancelled as err:
             raise GenerationCancelled(str(err)) from err
         if guide is not None and gcfg.polish_iters:
-            x0 = torch.cat([guide.polish(x0[:, :n], guide_keys[0][:, :n], guide_keys[1][:, :n]), x0[:, n:]], 1)
+            x0 = torch.cat([guide.polish(x0[:, :n], target[:, :n], mask[:, :n]), x0[:, n:]], 1)
         with torch.no_grad():
             features = self.feature_norm.denormalize(x0[:, :n])
             joints = features_to_joints(features)
@@ -511,15 +505,14 @@ class OmniControlPipeline:
                                int(round(settings["init_strength"] * diffusion.num_timesteps)) - 1))
             if settings["route_legs"]:
                 known = self._walked_legs(init_x0, [r[0] for _, r in picks], lens.tolist())
-        guide_keys = fill_short_gaps(guide.targets_from_hint(hint, mask), mask) if guide else None
-        guide_fn = guide.guide_fn(*guide_keys, _walked(known)) if guide and bool(mask.any()) else None
+        guide_fn = (guide.guide_fn(guide.targets_from_hint(hint, mask), mask, _walked(known))
+                    if guide and bool(mask.any()) else None)
         x0 = sample(denoiser, (b, frames, self.config.num_features), diffusion, init=init_x0, start=start,
                     sampler=settings["sampler"], eta=float(settings["eta"]),
                     guide_fn=guide_fn, guide_on="x_t" if gcfg is not None and gcfg.variable == "x_t" else "mean",
-                    generator=generator, device=dev, known=known,
-                    known_until=int(ROUTE_LEGS_RELEASE * diffusion.num_timesteps))
+                    generator=generator, device=dev, known=known)
         if guide is not None and gcfg.polish_iters:
-            x0 = guide.polish(x0, *guide_keys, frame_mask)
+            x0 = guide.polish(x0, guide.targets_from_hint(hint, mask), mask, frame_mask)
         if frame_mask is not None:
             x0 = x0 * frame_mask[..., None]  # frames past a length were never seen: report zeros
         return x0

@@ -263,7 +263,7 @@ def test_a_path_keyed_every_other_frame_is_filled():
     target[0, [0, 2, 4], 0, 1] = torch.tensor([0.8, 1.0, 0.9])
     mask[0, [2, 9], 21] = True                       # a wrist keyed at 2 and 9: far apart
     target[0, [2, 9], 21] = 1.2
-    t, m = fill_short_gaps(target, mask)
+    t, m = fill_short_gaps(target, mask, 1)
     assert m[0, :5, 0, 1].all() and not m[0, 5:, 0, 1].any() and not m[0, :, 0, [0, 2]].any()
     assert t[0, 1, 0, 1] == pytest.approx(0.9) and t[0, 3, 0, 1] == pytest.approx(0.95)
     assert torch.equal(m[0, :, 21], mask[0, :, 21]) and torch.equal(t[0, :, 21], target[0, :, 21])
