@@ -70,6 +70,7 @@ class TrainConfig:
     ema_decay: float = 0.0        # EMA of the weights; the checkpoint's model.safetensors is the EMA
     hint_drop_prob: float = 0.0   # share of items with no control at all (text-only in distribution)
     vel_weight: float = 0.0       # + weight * masked MSE of frame-to-frame differences (anti-jitter)
+    foot_weight: float = 0.0      # + weight * MDM's foot-contact loss (metres², see foot_contact_l2)
     text_tokens: int | None = None  # per-word text tokens (ModelConfig.text_tokens); None = the model's
     keep_every: int = 0           # also keep a weights-only copy every N steps in <out>_history/ (curves)
 
@@ -97,6 +98,8 @@ class TrainConfig:
             raise ValueError(f"hint_drop_prob must be in [0, 1], got {self.hint_drop_prob}")
         if not self.vel_weight >= 0.0:
             raise ValueError(f"vel_weight must be >= 0, got {self.vel_weight}")
+        if not self.foot_weight >= 0.0:
+            raise ValueError(f"foot_weight must be >= 0, got {self.foot_weight}")
         if self.text_tokens is not None and not (isinstance(self.text_tokens, int) and 0 <= self.text_tokens <= 64):
             raise ValueError(f"text_tokens must be an int in 0..64, got {self.text_tokens!r}")
         if self.time_limit is not None and self.time_limit <= 0:
@@ -117,6 +120,25 @@ def masked_velocity_l2(pred: Tensor, target: Tensor, frame_mask: Tensor) -> Tens
     """``masked_l2`` of the frame-to-frame differences (pairs of valid frames only): MDM's velocity
     loss, here on the normalised 263-d features, so a prediction that jitters pays for it."""
     return masked_l2(pred[:, 1:] - pred[:, :-1], target[:, 1:] - target[:, :-1], frame_mask[:, 1:] & frame_mask[:, :-1])
+
+
+def foot_contact_l2(pred: Tensor, target: Tensor, frame_mask: Tensor, norm: Any) -> Tensor:
+    """MDM's foot-contact loss: the mean squared world displacement (metres²) of the predicted
+    foot joints (ankles, toes) between frames t and t + 1 where the real motion's contact labels
+    say that foot is planted. ``pred`` / ``target`` normalised ``[B, T, 263]``, ``frame_mask``
+    bool ``[B, T]``, ``norm`` the features' Mean / Std. The x0 MSE lets a foot slide a centimetre
+    a frame at little cost (measured: five denoising steps from t≈100 on a real kick clip moved
+    both feet on 92 % of the frames, 7 % in the clip)."""
+    from omni.motion import skeleton as sk
+    from omni.motion.representation import features_to_joints
+
+    mean = torch.as_tensor(norm.mean, dtype=pred.dtype, device=pred.device)
+    std = torch.as_tensor(norm.std, dtype=pred.dtype, device=pred.device)
+    feet = features_to_joints(pred * std + mean, check_finite=False)[:, :, [*sk.FOOT_LEFT, *sk.FOOT_RIGHT]]
+    contact = (target[:, :-1, sk.FOOT_CONTACT] * std[sk.FOOT_CONTACT] + mean[sk.FOOT_CONTACT]) > 0.5   # [B, T-1, 4]
+    weight = contact & (frame_mask[:, 1:] & frame_mask[:, :-1])[..., None]
+    step = ((feet[:, 1:] - feet[:, :-1]) ** 2).sum(-1)                                               # [B, T-1, 4]
+    return (step * weight).sum() / weight.sum().clamp(min=1)
 
 
 @torch.no_grad()
@@ -418,6 +440,8 @@ class Trainer:
         loss = masked_l2(pred.float(), x0, batch["frame_mask"])
         if self.cfg.vel_weight > 0:
             loss = loss + self.cfg.vel_weight * masked_velocity_l2(pred.float(), x0, batch["frame_mask"])
+        if self.cfg.foot_weight > 0:
+            loss = loss + self.cfg.foot_weight * foot_contact_l2(pred.float(), x0, batch["frame_mask"], self.feature_norm)
         return loss
 
     def train_step(self, batch: dict) -> float:

@@ -46,7 +46,7 @@ Folder: {folder_mb:.1f} MB.
 ({base_steps:,} steps, pooled text only) for **{steps:,} more steps** ({total_steps:,} in all) on the 2-core
 CPU, sharing it with other jobs. Levers (ours, beyond the official trainer): EMA of the weights (decay
 {ema_decay}), {hint_drop_pct:.0f} % of items without any control (text-only requests are in distribution),
-a velocity loss on the features (weight {vel_weight}), word tokens (initialised fresh, everything else from
+a velocity loss on the features (weight {vel_weight}), MDM's foot-contact loss (weight {foot_weight}; 0 = off), word tokens (initialised fresh, everything else from
 the previous default). Masked x0 MSE, AdamW lr {lr}, batch {batch_size}, grad clip {grad_clip}, text dropout
 0.1 per branch, multi-joint hints. Validation loss (x0 + velocity terms, EMA weights): {val_curve}.
 
@@ -89,7 +89,7 @@ def main() -> None:
     bank.save(tmp)
     tc = training.get("train_config", {})
     flags = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in tc.items()
-                     if k in ("steps", "batch_size", "lr", "ema_decay", "hint_drop_prob", "vel_weight", "text_tokens",
+                     if k in ("steps", "batch_size", "lr", "ema_decay", "hint_drop_prob", "vel_weight", "foot_weight", "text_tokens",
                               "joint_sampling", "grad_clip", "warmup_steps"))
     hist = [h for h in training.get("history", []) if "val_loss" in h]
     val_curve = ", ".join(f"{h['val_loss']:.4f} @ {h['step']}" for h in hist[:: max(1, len(hist) // 6)]) or "–"
@@ -102,7 +102,8 @@ def main() -> None:
         num_heads=c.num_heads, ff_size=c.ff_size, params=ck.model.num_parameters(), text_tokens=c.text_tokens,
         flags=flags, base_steps=args.base_steps, steps=training.get("step", 0),
         total_steps=args.base_steps + training.get("step", 0), ema_decay=tc.get("ema_decay"),
-        hint_drop_pct=100 * float(tc.get("hint_drop_prob", 0)), vel_weight=tc.get("vel_weight"), lr=tc.get("lr"),
+        hint_drop_pct=100 * float(tc.get("hint_drop_prob", 0)), vel_weight=tc.get("vel_weight"),
+        foot_weight=tc.get("foot_weight", 0.0), lr=tc.get("lr"),
         batch_size=tc.get("batch_size"), grad_clip=tc.get("grad_clip"), val_curve=val_curve)
     (tmp / "MODEL_CARD.md").write_text(text)
     size = sum(mb(p) for p in tmp.iterdir())

@@ -260,3 +260,25 @@ def test_init_from_grows_word_tokens(tiny_data: Path, tmp_path: Path):
     own = tr.model.state_dict()
     assert all(torch.equal(own[k], v) for k, v in ref.items())
     assert tr.text.table.shape[1:] == (5, 384)
+
+
+def test_foot_contact_loss_measures_planted_feet_sliding(reference_dir: Path):
+    """MDM's foot-contact loss: a real walk pays only its own small contact motion; the same walk
+    with the whole body drifting sideways (planted feet sliding) pays more; frames outside the
+    frame mask and feet in the air pay nothing."""
+    from omni.motion.representation import joints_to_features
+    from omni.pipeline import default_norms
+    from omni.train import foot_contact_l2
+
+    norm, _ = default_norms()
+    walk = np.load(reference_dir / "humanml3d" / "new_joints_012314.npy").astype(np.float64)[:81]
+    x0 = torch.as_tensor(norm.normalize(joints_to_features(walk)), dtype=torch.float32)[None]   # [1, 80, 263]
+    frames = torch.ones(1, 80, dtype=torch.bool)
+    own = float(foot_contact_l2(x0, x0, frames, norm))
+    slid = walk.copy()
+    slid[..., 0] += 0.03 * np.arange(81)[:, None]                                # 3 cm a frame sideways
+    pred = torch.as_tensor(norm.normalize(joints_to_features(slid)), dtype=torch.float32)[None]
+    assert float(foot_contact_l2(pred, x0, frames, norm)) > own + 0.0005
+    assert float(foot_contact_l2(pred, x0, torch.zeros_like(frames), norm)) == 0.0
+    with pytest.raises(ValueError, match="foot_weight"):
+        TrainConfig(data="x", out="y", foot_weight=-1.0)

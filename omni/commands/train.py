@@ -45,6 +45,8 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="share of training items with no control (text-only requests in distribution)")
     parser.add_argument("--vel-weight", type=float, default=0.0,
                         help="weight of the velocity (frame-difference) loss on the features (0 = off)")
+    parser.add_argument("--foot-weight", type=float, default=0.0,
+                        help="weight of MDM's foot-contact loss (planted feet's displacement, metres²; 0 = off)")
     parser.add_argument("--text-tokens", type=int, default=None,
                         help="per-word text tokens (0 = official pooled layout; default: the model's)")
     parser.add_argument("--keep-every", type=int, default=0,
@@ -64,7 +66,8 @@ def run(args: argparse.Namespace) -> int:
         time_limit=args.time_limit, val_every=args.val_every, val_batches=args.val_batches,
         save_every=args.save_every, seed=args.seed, text_encoder=args.text_encoder,
         progress=not args.no_progress, bf16=args.bf16, ema_decay=args.ema_decay,
-        hint_drop_prob=args.hint_drop_prob, vel_weight=args.vel_weight, text_tokens=args.text_tokens,
+        hint_drop_prob=args.hint_drop_prob, vel_weight=args.vel_weight, foot_weight=args.foot_weight,
+        text_tokens=args.text_tokens,
         keep_every=args.keep_every,
     )
     summary = train(config)
