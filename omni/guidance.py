@@ -507,6 +507,13 @@ class SpatialGuidance:
         """
         mask = self._check(mu, target, mask)
         target, mask = self._keys(target, mask)
+        return self._guide(mu, t, variance, target, mask, iterations, reference, reference_samples)
+
+    def _guide(self, mu: torch.Tensor, t: int, variance: float | torch.Tensor, target: torch.Tensor,
+               mask: torch.Tensor, iterations: int | None = None, reference: torch.Tensor | None = None,
+               reference_samples: torch.Tensor | None = None) -> torch.Tensor:
+        """:meth:`__call__` on checked keys already filled (:meth:`guide_fn` fills them once for
+        the whole run instead of on every denoising step)."""
         cfg = self.config
         k = cfg.iterations(int(t)) if iterations is None else int(iterations)
         active_samples = mask.flatten(1).any(1)                # samples with any keyframe
@@ -766,7 +773,7 @@ class SpatialGuidance:
         feet on every step (a real walk laid onto the route alternates its feet); the others
         keep the step's clean estimate's (``info.x0_hat``) on the late steps only (measured: an
         early, noisy estimate pinned a tired walk's swinging feet in the air)."""
-        target = target.detach()
+        target, mask = self._keys(target.detach(), mask)   # the same on every step: fill once
 
         def fn(mean: torch.Tensor, info: Any) -> torch.Tensor:
             late = info.t < self.config.late_threshold and info.x0_hat is not None
@@ -777,8 +784,9 @@ class SpatialGuidance:
                 walk = contacts[0].to(mean)
                 reference = walk if reference is None else torch.where(fixed[:, None, None].to(mean.device),
                                                                        walk, reference)
-            return self(mean, info.t, info.variance, target.to(mean.device), mask.to(mean.device),
-                        reference=reference, reference_samples=fixed | late)
+            step_mask = self._check(mean, target, mask.to(mean.device))
+            return self._guide(mean, info.t, info.variance, target.to(mean.device), step_mask,
+                               reference=reference, reference_samples=fixed | late)
 
         return fn
 
