@@ -540,7 +540,8 @@ class OmniControlPipeline:
             feats = joints_to_features(window)  # (length, 263), re-origined and facing +z
             out[i, :length] = torch.as_tensor(self.feature_norm.normalize(feats), dtype=torch.float32)
             report.append({"clip": bank.clip_ids[pick.clip], "mirrored": pick.mirror, "caption": pick.caption,
-                           "score": round(pick.score, 4), **pick.fit, "window": how,
+                           "kind": bank.kind_of(pick.clip, pick.mirror), "score": round(pick.score, 4),
+                           **pick.fit, "window": how,
                            "walked": pick.path is not None, "borrowed": pick.borrowed})
         return out.to(self.device), report
 

@@ -7,6 +7,14 @@ with ``init="retrieval"`` embeds the prompt, takes the best-matching clips, nois
 part-way (``init_strength``) and denoises it under the prompt and the controls: the layout of
 a real motion, made new by the model (measured: docs/RESULTS.md, benchmarks/retrieval.py).
 
+A clip's relevance is its best caption's similarity to the prompt plus ``KIND_WEIGHT`` times
+the probability that the prompt asks for the clip's kind of motion (its dataset label, sides
+swapped for a mirrored clip), from a linear classifier fitted on the bank's own captions at
+build time (:func:`fit_kind_classifier`). Why: a pooled sentence vector keeps the words that
+matter apart only by a hair ("waves with the left hand" / "... the right hand": cosine 0.98),
+and similarity alone started the wrong side or direction for about half of the side-specific
+user prompts (measured: benchmarks/retrieval.py, ``kind_accuracy``).
+
 Compact by construction: joints, not features (66 numbers a frame instead of 263; features are
 rebuilt by :func:`omni.motion.representation.joints_to_features` for the one clip in use), the
 pelvis in float32 and the rest relative to it in float16 (≤ 0.5 mm), and mirrored clips are
@@ -30,11 +38,14 @@ from omni.motion.representation import facing_yaw, mirror_joints, rotate_yaw
 
 BANK_WEIGHTS, BANK_META = "retrieval_bank.safetensors", "retrieval_bank.json"
 BANK_FORMAT = "omnicontrol-studio/retrieval-bank/1"
-CONTROL_FIT_SCALE = 0.5   # with a control, this RMS keyframe fit (m) of a clip costs 1.0 of caption similarity
-PATH_PACE_SCALE = 0.25    # with a pelvis route, this pace mismatch costs 1.0 of caption similarity
-TEXT_SHORTLIST_MARGIN = 0.15  # with a control, clips within this caption similarity of the best compete on fit
+CONTROL_FIT_SCALE = 0.5   # with a control, this RMS keyframe fit (m) of a clip costs 1.0 of caption relevance
+PATH_PACE_SCALE = 0.25    # with a pelvis route, this pace mismatch costs 1.0 of caption relevance
+TEXT_SHORTLIST_MARGIN = 0.15  # with a control, clips within this caption relevance of the best compete on fit
 MAX_PACE_COST = 0.5       # a clip that walks a route worse than this cannot walk it
 MAX_FIT_M = 0.3           # keyframes no clip of the prompt's kind meets within this (RMS, m) pick no clip
+KIND_WEIGHT = 0.25        # a prompt surely asking for a clip's kind of motion adds this to its caption similarity
+KIND_TEMPERATURE = 10.0   # the kind classifier's logits are this times a projection of the unit embedding
+KIND_WEIGHT_DECAY = 1e-3  # its L2 penalty (0.9-0.91 of the user prompts' kinds right over 1e-4 .. 1e-2)
 
 
 def stats_fingerprint(feature_norm: Any) -> str:
@@ -44,9 +55,35 @@ def stats_fingerprint(feature_norm: Any) -> str:
     return hashlib.sha256(np.round(np.concatenate([mean, std]), 5).tobytes()).hexdigest()[:16]
 
 
+def fit_kind_classifier(emb: torch.Tensor, kinds: np.ndarray, num_kinds: int
+                        ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Multinomial logistic regression from unit caption embeddings ``emb [N, D]`` to kind
+    indices ``kinds (N,)``: weight ``[D, K]`` and bias ``[K]`` (logits ``KIND_TEMPERATURE · emb @ W
+    + b``). Classes are weighted by their inverse frequency, so a kind with four clips (kicks)
+    is not drowned by one with two hundred (walks); fitted by L-BFGS (deterministic)."""
+    x = torch.nn.functional.normalize(emb.detach().float(), dim=-1)
+    y = torch.as_tensor(kinds, dtype=torch.long)
+    count = torch.bincount(y, minlength=num_kinds).float().clamp(min=1)
+    balance = (1 / count) / (1 / count)[y.unique()].mean()
+    weight = torch.zeros(x.shape[1], num_kinds, requires_grad=True)
+    bias = torch.zeros(num_kinds, requires_grad=True)
+    opt = torch.optim.LBFGS([weight, bias], max_iter=300, line_search_fn="strong_wolfe")
+
+    def closure() -> torch.Tensor:
+        opt.zero_grad()
+        loss = torch.nn.functional.cross_entropy(KIND_TEMPERATURE * x @ weight + bias, y, weight=balance)
+        loss = loss + KIND_WEIGHT_DECAY * (weight ** 2).sum()
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    return weight.detach(), bias.detach()
+
+
 @dataclass
 class Match:
-    """One retrieved clip: bank clip index, mirrored or not, caption similarity, its length."""
+    """One retrieved clip: bank clip index, mirrored or not, caption relevance
+    (:meth:`RetrievalBank.caption_scores`), best caption, its length."""
 
     clip: int
     mirror: bool
@@ -60,7 +97,7 @@ class Match:
 class Start:
     """A clip to start sampling from (:meth:`RetrievalBank.starts`): bank clip, mirrored, first
     frame (None: any; -1: time-stretched), the pelvis route to lay it onto (or None), caption
-    similarity, best caption, how well it fits the control, and whether it is a walk borrowed
+    relevance, best caption, how well it fits the control, and whether it is a walk borrowed
     from another kind of motion because none of the prompt's own clips walks the route."""
 
     clip: int
@@ -85,7 +122,12 @@ class RetrievalBank:
 
     def __init__(self, pelvis: np.ndarray, local: np.ndarray, offsets: np.ndarray, clip_ids: list[str],
                  captions: list[str], caption_clip: np.ndarray, caption_mirror: np.ndarray,
-                 caption_emb: torch.Tensor, text_encoder: str, fingerprint: str) -> None:
+                 caption_emb: torch.Tensor, text_encoder: str, fingerprint: str,
+                 kinds: list[str] | None = None, pair_kind: np.ndarray | None = None,
+                 kind_weight: torch.Tensor | None = None, kind_bias: torch.Tensor | None = None) -> None:
+        """``kinds`` / ``pair_kind`` ``(clips, 2)`` (index into ``kinds``, -1 unknown) /
+        ``kind_weight [D, K]`` / ``kind_bias [K]``: the optional kind classifier (None: rank by
+        caption similarity alone, as a bank built before it)."""
         n = len(clip_ids)
         if offsets.shape != (n + 1,) or offsets[0] != 0 or offsets[-1] != len(pelvis) or len(local) != len(pelvis):
             raise ValueError("retrieval bank: clip offsets do not match the stored frames")
@@ -98,6 +140,17 @@ class RetrievalBank:
         self.caption_emb = torch.nn.functional.normalize(caption_emb.float(), dim=-1)
         self.text_encoder, self.fingerprint = text_encoder, fingerprint
         self._backwardness: np.ndarray | None = None
+        given = [v is not None for v in (kinds, pair_kind, kind_weight, kind_bias)]
+        if any(given) and not all(given):
+            raise ValueError("retrieval bank: the kind classifier is incomplete")
+        if all(given):
+            k = len(kinds)
+            if (pair_kind.shape != (n, 2) or pair_kind.min() < -1 or pair_kind.max() >= k
+                    or tuple(kind_weight.shape) != (self.caption_emb.shape[1], k) or tuple(kind_bias.shape) != (k,)):
+                raise ValueError("retrieval bank: the kind classifier does not match the bank")
+        self.kinds, self.pair_kind = (list(kinds), np.asarray(pair_kind, dtype=np.int64)) if all(given) else (None, None)
+        self.kind_weight = kind_weight.float() if all(given) else None
+        self.kind_bias = kind_bias.float() if all(given) else None
 
     # ------------------------------------------------------------------ build / io
     @classmethod
@@ -144,9 +197,30 @@ class RetrievalBank:
         if not captions:
             raise ValueError(f"retrieval bank: no captioned clip in split {split!r} of {root}")
         emb = text_encoder.encode(captions)
+        cap_clip_a, cap_mirror_a = np.asarray(cap_clip, dtype=np.int64), np.asarray(cap_mirror, dtype=bool)
+        classifier = cls._kind_classifier([meta.get(mid, {}) for mid in kept], emb, cap_clip_a, cap_mirror_a)
         return cls(np.concatenate(pelvis), np.concatenate(local), np.asarray(offsets, dtype=np.int64), kept,
-                   captions, np.asarray(cap_clip, dtype=np.int64), np.asarray(cap_mirror, dtype=bool),
-                   emb.to(torch.float16), getattr(text_encoder, "name", "?"), stats_fingerprint(feature_norm))
+                   captions, cap_clip_a, cap_mirror_a, emb.to(torch.float16), getattr(text_encoder, "name", "?"),
+                   stats_fingerprint(feature_norm), *classifier)
+
+    @staticmethod
+    def _kind_classifier(entries: list[dict[str, Any]], emb: torch.Tensor, cap_clip: np.ndarray,
+                         cap_mirror: np.ndarray) -> tuple[Any, Any, Any, Any]:
+        """``(kinds, pair_kind, weight, bias)`` for clips' ``meta.json`` ``entries`` and their
+        captions, or four Nones when fewer than two kinds are labelled."""
+        from omni.data.captions import motion_kind
+
+        names = [[motion_kind(e, False), motion_kind(e, True)] for e in entries]
+        kinds = sorted({k for pair in names for k in pair if k is not None})
+        if len(kinds) < 2:
+            return None, None, None, None
+        index = {k: i for i, k in enumerate(kinds)}
+        pair_kind = np.array([[index.get(k, -1) if k is not None else -1 for k in pair] for pair in names],
+                             dtype=np.int64)
+        of_caption = pair_kind[cap_clip, cap_mirror.astype(np.int64)]
+        known = of_caption >= 0
+        weight, bias = fit_kind_classifier(emb[torch.from_numpy(known)], of_caption[known], len(kinds))
+        return kinds, pair_kind, weight, bias
 
     def save(self, folder: str | Path) -> None:
         """Write the two bank files into ``folder`` (atomically: temp files, then rename)."""
@@ -158,6 +232,10 @@ class RetrievalBank:
                    "caption_emb": self.caption_emb.to(torch.float16).contiguous()}
         meta = {"format": BANK_FORMAT, "text_encoder": self.text_encoder, "fingerprint": self.fingerprint,
                 "clip_ids": self.clip_ids, "captions": self.captions}
+        if self.kinds is not None:
+            tensors.update({"pair_kind": torch.from_numpy(self.pair_kind), "kind_weight": self.kind_weight.contiguous(),
+                            "kind_bias": self.kind_bias.contiguous()})
+            meta["kinds"] = self.kinds
         tmp_w, tmp_m = folder / (BANK_WEIGHTS + ".tmp"), folder / (BANK_META + ".tmp")
         save_file(tensors, str(tmp_w), metadata={"format": BANK_FORMAT})
         tmp_m.write_text(json.dumps(meta))
@@ -188,9 +266,11 @@ class RetrievalBank:
             t = load_file(str(weights_path))
         except Exception as err:  # noqa: BLE001 - safetensors raises its own SafetensorError (truncated, garbage)
             raise ValueError(f"retrieval bank: {weights_path} is corrupt or truncated ({err})") from None
+        classifier = (list(meta["kinds"]), t["pair_kind"].numpy(), t["kind_weight"], t["kind_bias"]) \
+            if "kinds" in meta and "pair_kind" in t else (None, None, None, None)
         return cls(t["pelvis"].numpy(), t["local"].numpy(), t["offsets"].numpy(), list(meta["clip_ids"]),
                    list(meta["captions"]), t["caption_clip"].numpy(), t["caption_mirror"].numpy().astype(bool),
-                   t["caption_emb"], meta["text_encoder"], meta["fingerprint"])
+                   t["caption_emb"], meta["text_encoder"], meta["fingerprint"], *classifier)
 
     # ------------------------------------------------------------------ use
     def __len__(self) -> int:
@@ -206,14 +286,42 @@ class RetrievalBank:
         out = np.concatenate([pelvis[:, None], self.local[a:b].astype(np.float64) + pelvis[:, None]], 1)
         return (mirror_joints(out) if mirror else out).astype(np.float32)
 
-    def text_scores(self, text_emb: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
-        """Each (clip, mirrored) pair's best caption similarity to a pooled text embedding
-        ``[D]`` ``(clips, 2)`` (``-inf`` for a pair without captions) and that caption's index
-        ``(clips, 2)`` (-1)."""
+    def kind_probs(self, text_emb: torch.Tensor) -> np.ndarray | None:
+        """``(K,)`` the probability that a prompt (pooled embedding ``[D]``) asks for each of
+        :attr:`kinds`; None for a bank without the classifier."""
+        if self.kinds is None:
+            return None
+        q = self._unit_query(text_emb)
+        return torch.softmax(KIND_TEMPERATURE * q @ self.kind_weight + self.kind_bias, -1).numpy().astype(np.float64)
+
+    def kind_of(self, clip: int, mirror: bool) -> str | None:
+        """The kind of motion of bank clip ``clip`` (mirrored or not), None if unknown."""
+        if self.kinds is None or self.pair_kind[clip, int(mirror)] < 0:
+            return None
+        return self.kinds[int(self.pair_kind[clip, int(mirror)])]
+
+    def _unit_query(self, text_emb: torch.Tensor) -> torch.Tensor:
         q = torch.nn.functional.normalize(text_emb.detach().float().reshape(1, -1).cpu(), dim=-1)
         if q.shape[1] != self.caption_emb.shape[1]:
             raise ValueError(f"retrieval bank: query has {q.shape[1]} dims, the bank {self.caption_emb.shape[1]}")
-        scores = (self.caption_emb @ q[0]).numpy().astype(np.float64)
+        return q[0]
+
+    def caption_scores(self, text_emb: torch.Tensor) -> np.ndarray:
+        """``(captions,)`` each caption's relevance to a prompt (pooled embedding ``[D]``): its
+        cosine similarity plus ``KIND_WEIGHT`` × the probability that the prompt asks for its
+        clip's kind (see the module docstring)."""
+        scores = (self.caption_emb @ self._unit_query(text_emb)).numpy().astype(np.float64)
+        probs = self.kind_probs(text_emb)
+        if probs is not None:
+            kind = self.pair_kind[self.caption_clip, self.caption_mirror.astype(np.int64)]
+            scores = scores + KIND_WEIGHT * np.where(kind >= 0, probs[np.maximum(kind, 0)], 0.0)
+        return scores
+
+    def text_scores(self, text_emb: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+        """Each (clip, mirrored) pair's best caption relevance (:meth:`caption_scores`) to a
+        pooled text embedding ``[D]`` ``(clips, 2)`` (``-inf`` for a pair without captions) and
+        that caption's index ``(clips, 2)`` (-1)."""
+        scores = self.caption_scores(text_emb)
         pair = self.caption_clip * 2 + self.caption_mirror.astype(np.int64)
         order = np.lexsort((scores, pair))                   # by pair, best caption last
         last = np.r_[pair[order][1:] != pair[order][:-1], True]
@@ -296,15 +404,15 @@ class RetrievalBank:
         ``[D]``) and its control (``target`` / ``mask`` ``(length, 22, 3)``), best first, those
         within ``margin`` of the best (at most ``k``):
 
-        - a pelvis route (:func:`omni.path_warp.pelvis_path`): caption similarity minus the
+        - a pelvis route (:func:`omni.path_warp.pelvis_path`): caption relevance minus the
           pace mismatch over ``PATH_PACE_SCALE`` — a walk to lay onto the route;
-        - any other control: caption similarity minus the RMS keyframe fit over
+        - any other control: caption relevance minus the RMS keyframe fit over
           ``CONTROL_FIT_SCALE`` (:meth:`control_fit`), each with its best window;
         - with a control, only clips within ``TEXT_SHORTLIST_MARGIN`` of the best caption compete
           (for a route, unless none of them walks it within ``MAX_PACE_COST``: then any clip
           competes, walking forwards preferred (:meth:`backwardness`); for keyframes,
           none within ``MAX_FIT_M`` falls back to the prompt alone);
-        - no control: caption similarity, clips long enough first, a random window.
+        - no control: caption relevance, clips long enough first, a random window.
         """
         from omni.path_warp import pelvis_path
 
@@ -361,13 +469,11 @@ class RetrievalBank:
         return stretch(joints, length + 1), f"stretched {len(joints)} -> {length + 1} frames"
 
     def query(self, text_emb: torch.Tensor, k: int = 8, min_length: int = 0, margin: float = 0.05) -> list[Match]:
-        """The ``k`` best (clip, mirror) pairs for a pooled text embedding ``[D]``, best first.
-        Among matches within ``margin`` of the best score, clips of at least ``min_length``
-        frames go first (a clip long enough needs no time-stretching)."""
-        q = torch.nn.functional.normalize(text_emb.detach().float().reshape(1, -1).cpu(), dim=-1)
-        if q.shape[1] != self.caption_emb.shape[1]:
-            raise ValueError(f"retrieval bank: query has {q.shape[1]} dims, the bank {self.caption_emb.shape[1]}")
-        scores = (self.caption_emb @ q[0]).numpy()
+        """The ``k`` best (clip, mirror) pairs for a pooled text embedding ``[D]`` by caption
+        relevance (:meth:`caption_scores`), best first. Among matches within ``margin`` of the
+        best score, clips of at least ``min_length`` frames go first (a clip long enough needs no
+        time-stretching)."""
+        scores = self.caption_scores(text_emb)
         best: dict[tuple[int, bool], Match] = {}
         for i in np.argsort(-scores):
             key = (int(self.caption_clip[i]), bool(self.caption_mirror[i]))

@@ -73,6 +73,7 @@ class TrainConfig:
     foot_weight: float = 0.0      # + weight * MDM's foot-contact loss (metres², see foot_contact_l2)
     text_tokens: int | None = None  # per-word text tokens (ModelConfig.text_tokens); None = the model's
     keep_every: int = 0           # also keep a weights-only copy every N steps in <out>_history/ (curves)
+    balance_kinds: float = 0.0    # repeat-factor threshold balancing kinds of motion (0 = off; loader.kind_repeats)
 
     def __post_init__(self) -> None:
         self.data, self.out = Path(self.data), Path(self.out)
@@ -98,6 +99,8 @@ class TrainConfig:
             raise ValueError(f"hint_drop_prob must be in [0, 1], got {self.hint_drop_prob}")
         if not self.vel_weight >= 0.0:
             raise ValueError(f"vel_weight must be >= 0, got {self.vel_weight}")
+        if not 0.0 <= self.balance_kinds <= 1.0:
+            raise ValueError(f"balance_kinds must be in [0, 1], got {self.balance_kinds}")
         if not self.foot_weight >= 0.0:
             raise ValueError(f"foot_weight must be >= 0, got {self.foot_weight}")
         if self.text_tokens is not None and not (isinstance(self.text_tokens, int) and 0 <= self.text_tokens <= 64):
@@ -388,8 +391,9 @@ class Trainer:
         from omni.data.loader import BucketBatchSampler
 
         self.train_set.set_epoch(epoch)
+        repeats = self.train_set.kind_repeats(self.cfg.balance_kinds) if self.cfg.balance_kinds > 0 else None
         sampler = BucketBatchSampler(self.train_set.lengths, self.cfg.batch_size, shuffle=True, drop_last=True,
-                                     seed=self.cfg.seed * 1000 + epoch)
+                                     seed=self.cfg.seed * 1000 + epoch, repeats=repeats)
         # DistributedSampler-like: every rank sees the same bucketed order and takes its share
         # (whole batches, so all ranks step the same number of times per epoch).
         batches = list(sampler)

@@ -13,7 +13,7 @@ import torch
 from omni.data.build import assign_splits, build_dataset, clip_windows, discover_takes
 from omni.data.captions import captions_for, pos_tokens, swap_sides
 from omni.io.bvh import load_bvh_joints
-from omni.data.loader import MotionDataset, collate, iterate_eval, keyframe_count, load_split_ids, make_loader
+from omni.data.loader import BucketBatchSampler, MotionDataset, collate, iterate_eval, keyframe_count, load_split_ids, make_loader
 from omni.motion import skeleton as sk
 from omni.motion.normalization import FeatureNorm, HintNorm, compute_feature_stats
 from omni.motion.representation import features_to_joints, mirror_joints
@@ -326,6 +326,30 @@ def test_bucketing_and_eval_iterator(built):
     batches = list(iterate_eval(ev, batch_size=4))
     assert sum(len(b["ids"]) for b in batches) == len(ev)
     assert batches[0]["joints"].shape == batches[0]["hint"].shape
+
+
+def test_kind_balancing_repeats_rare_kinds(built):
+    """Repeat-factor sampling (TrainConfig.balance_kinds): an item is repeated max(1, sqrt(T / f))
+    times an epoch, f its kind's share of the items; the sampler draws whole and fractional
+    repeats, deterministically for a seed."""
+    from omni.data.captions import motion_kind
+
+    root, _, _ = built
+    ds = MotionDataset(root, "train", seed=0)
+    meta = _meta(root)
+    kinds = [motion_kind(meta[e.motion_id], bool(meta[e.motion_id].get("mirrored"))) for e in ds.entries]
+    assert all(kinds)
+    share = np.array([kinds.count(k) for k in kinds]) / len(kinds)
+    r = ds.kind_repeats(0.5)
+    assert np.allclose(r, np.maximum(1.0, np.sqrt(0.5 / share)))
+    assert r.max() > 1.0 and np.allclose(ds.kind_repeats(1e-6), 1.0)   # a tiny threshold repeats nothing
+    sampler = BucketBatchSampler(ds.lengths, 1, shuffle=True, seed=3, repeats=r)
+    seen = np.bincount([b[0] for b in sampler], minlength=len(ds))
+    assert ((seen == np.floor(r)) | (seen == np.floor(r) + 1)).all()
+    again = BucketBatchSampler(ds.lengths, 1, shuffle=True, seed=3, repeats=r)
+    assert len(again) == seen.sum() and list(again) == list(BucketBatchSampler(ds.lengths, 1, seed=3, repeats=r))
+    with pytest.raises(ValueError, match="repeats"):
+        BucketBatchSampler(ds.lengths, 2, repeats=np.full(len(ds), 0.5))
 
 
 def test_real_humanml3d_layout(reference_dir, tmp_path):

@@ -29,7 +29,7 @@ def test_bank_returns_the_clip_of_its_own_caption(pipe_and_bank, tiny_data: Path
     assert len(bank) >= 6 and len(bank.captions) > len(bank)
     for i in (0, len(bank.captions) // 2, len(bank.captions) - 1):
         best = bank.query(pipe.text_encoder.encode([bank.captions[i]])[0], k=3)[0]
-        assert best.score == pytest.approx(1.0, abs=1e-3)
+        assert best.caption == bank.captions[i] and best.score >= 1.0 - 1e-3   # similarity 1 + its kind's share
         assert bank.captions[i] in [c for c, k, m in zip(bank.captions, bank.caption_clip, bank.caption_mirror)
                                     if k == best.clip and m == best.mirror]
     # clips come back as the real joints (float16 offsets from the pelvis: sub-millimetre)
@@ -37,6 +37,51 @@ def test_bank_returns_the_clip_of_its_own_caption(pipe_and_bank, tiny_data: Path
     assert np.abs(bank.joints(0) - real).max() < 1e-3
     mirrored = bank.joints(0, mirror=True)
     assert np.allclose(mirrored[:, 0, 0], -real[:, 0, 0], atol=1e-3)
+
+
+def test_the_kind_classifier_keeps_the_sides_apart(pipe_and_bank, tmp_path: Path):
+    """The bank's kind classifier (fitted on its own captions at build time) names the kind of
+    each caption's clip, a mirrored clip's kind has its sides swapped, it survives save / load,
+    and a bank without it (as built before it) still loads and ranks by similarity alone."""
+    from omni.retrieval import KIND_WEIGHT
+    from safetensors.torch import load_file, save_file
+
+    pipe, bank, folder, _ = pipe_and_bank
+    assert bank.kinds is not None and len(bank.kinds) >= 2
+    emb = pipe.text_encoder.encode(bank.captions)
+    right = 0
+    for i, caption in enumerate(bank.captions):
+        probs = bank.kind_probs(emb[i])
+        assert probs.shape == (len(bank.kinds),) and probs.sum() == pytest.approx(1.0, abs=1e-6)
+        right += bank.kinds[int(np.argmax(probs))] == bank.kind_of(int(bank.caption_clip[i]), bool(bank.caption_mirror[i]))
+    assert right / len(bank.captions) >= 0.95
+    sided = [c for c in range(len(bank)) if bank.kind_of(c, False) != bank.kind_of(c, True)]
+    assert sided, "the tiny dataset has a clip whose mirror is another kind (a side)"
+    from omni.data.captions import mirrored_content
+    c = sided[0]
+    assert bank.kind_of(c, True).split(":", 1)[1] == mirrored_content(bank.kind_of(c, False).split(":", 1)[1])
+    # relevance = similarity + KIND_WEIGHT x the kind's probability
+    q = emb[0]
+    cos = (torch.nn.functional.normalize(bank.caption_emb, dim=-1) @ torch.nn.functional.normalize(q, dim=0)).numpy()
+    kind = bank.pair_kind[bank.caption_clip, bank.caption_mirror.astype(int)]
+    assert np.allclose(bank.caption_scores(q), cos + KIND_WEIGHT * bank.kind_probs(q)[kind], atol=1e-5)
+    # an older bank without the classifier: similarity alone
+    old = tmp_path / "old"
+    old.mkdir()
+    tensors = {k: v for k, v in load_file(str(folder / "retrieval_bank.safetensors")).items()
+               if k not in ("pair_kind", "kind_weight", "kind_bias")}
+    save_file(tensors, str(old / "retrieval_bank.safetensors"), metadata={"format": "omnicontrol-studio/retrieval-bank/1"})
+    import json
+    meta = json.loads((folder / "retrieval_bank.json").read_text())
+    meta.pop("kinds")
+    (old / "retrieval_bank.json").write_text(json.dumps(meta))
+    plain = RetrievalBank.load(old)
+    assert plain.kinds is None and plain.kind_probs(q) is None and plain.kind_of(0, False) is None
+    assert np.allclose(plain.caption_scores(q), cos, atol=1e-5)
+    with pytest.raises(ValueError, match="kind classifier"):
+        RetrievalBank(bank.pelvis, bank.local, bank.offsets, bank.clip_ids, bank.captions, bank.caption_clip,
+                      bank.caption_mirror, bank.caption_emb, "minilm", bank.fingerprint, bank.kinds,
+                      bank.pair_kind[:-1], bank.kind_weight, bank.kind_bias)
 
 
 def test_bank_refuses_another_model(pipe_and_bank):
@@ -66,7 +111,8 @@ def test_retrieval_init_starts_from_a_noised_real_clip(pipe_and_bank):
                             progress=lambda s, n, p: steps.append(n))
         assert res.settings["init"] == "retrieval" and steps[0] == 10  # half of the 20 steps
         used = res.settings["retrieved"][0]
-        assert used["score"] == pytest.approx(1.0, abs=1e-3) and used["clip"] in bank.clip_ids
+        assert used["caption"] == bank.captions[0] and used["clip"] in bank.clip_ids
+        assert used["kind"] == bank.kind_of(bank.clip_ids.index(used["clip"]), used["mirrored"])
         with pytest.raises(ValueError, match="init_strength"):
             pipe.generate("x", preset="fast", init="retrieval", init_strength=0.0)
         with pytest.raises(ValueError, match="init"):
@@ -78,7 +124,7 @@ def test_retrieval_init_starts_from_a_noised_real_clip(pipe_and_bank):
         fitted = pipe.generate(bank.captions[0], control=control, preset="fast", length=40, seed=1)
         worded = pipe.generate(bank.captions[0], control=control, preset="fast", length=40, seed=1, init_fit=False)
         assert "pace_cost" in fitted.settings["retrieved"][0] and fitted.settings["init_fit"]
-        assert worded.settings["retrieved"][0]["score"] == pytest.approx(1.0, abs=1e-3)
+        assert worded.settings["retrieved"][0]["caption"] == bank.captions[0]
         assert "pace_cost" not in worded.settings["retrieved"][0]
         # the paper preset never retrieves
         assert pipe.check_inputs("x", None, 40, 0, 1, "paper", 2, None, {})[2]["init"] == "noise"

@@ -41,7 +41,7 @@ def test_masked_l2_matches_official_formula():
 def test_config_validation(tiny_data: Path, tmp_path: Path):
     for change, msg in [(dict(steps=0), "steps"), (dict(joint_sampling="all"), "joint_sampling"),
                         (dict(lr=0), "lr"), (dict(lr_schedule="step"), "lr_schedule"),
-                        (dict(data=tmp_path / "none"), "data folder")]:
+                        (dict(balance_kinds=2.0), "balance_kinds"), (dict(data=tmp_path / "none"), "data folder")]:
         with pytest.raises(ValueError, match=msg):
             _cfg(change.pop("data", tiny_data), tmp_path / "o", **change)
     with pytest.raises(ValueError, match="preset"):
@@ -205,9 +205,9 @@ def test_ema_update_math():
 
 
 def test_resume_with_ema_equals_uninterrupted_run(tiny_data: Path, tmp_path: Path):
-    """EMA, text-only items, the velocity loss and word tokens on: 2 + 2 steps == 4 steps, for
-    the shipped (EMA) weights and for the raw weights kept in trainer_state.pt."""
-    kw = dict(ema_decay=0.9, hint_drop_prob=0.5, vel_weight=1.0, text_tokens=4)
+    """EMA, text-only items, the velocity loss, word tokens and kind balancing on: 2 + 2 steps ==
+    4 steps, for the shipped (EMA) weights and for the raw weights kept in trainer_state.pt."""
+    kw = dict(ema_decay=0.9, hint_drop_prob=0.5, vel_weight=1.0, text_tokens=4, balance_kinds=0.5)
     train(_cfg(tiny_data, tmp_path / "full", steps=4, **kw))
     train(_cfg(tiny_data, tmp_path / "pieces", steps=2, **kw))
     train(_cfg(tiny_data, tmp_path / "pieces", steps=4, resume=True, **kw))

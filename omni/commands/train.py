@@ -47,6 +47,9 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="weight of the velocity (frame-difference) loss on the features (0 = off)")
     parser.add_argument("--foot-weight", type=float, default=0.0,
                         help="weight of MDM's foot-contact loss (planted feet's displacement, metres²; 0 = off)")
+    parser.add_argument("--balance-kinds", type=float, default=0.0,
+                        help="repeat rare kinds of motion: an item whose kind is a share f of the data is seen "
+                             "max(1, sqrt(T / f)) times an epoch (T = this; 0 = off)")
     parser.add_argument("--text-tokens", type=int, default=None,
                         help="per-word text tokens (0 = official pooled layout; default: the model's)")
     parser.add_argument("--keep-every", type=int, default=0,
@@ -67,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
         save_every=args.save_every, seed=args.seed, text_encoder=args.text_encoder,
         progress=not args.no_progress, bf16=args.bf16, ema_decay=args.ema_decay,
         hint_drop_prob=args.hint_drop_prob, vel_weight=args.vel_weight, foot_weight=args.foot_weight,
-        text_tokens=args.text_tokens,
+        text_tokens=args.text_tokens, balance_kinds=args.balance_kinds,
         keep_every=args.keep_every,
     )
     summary = train(config)

@@ -363,5 +363,14 @@ def mirrored_content(content: str) -> str:
     return swap_sides(_content_key(content).replace("-", " ")).replace(" ", "-")
 
 
+def motion_kind(entry: dict, mirrored: bool) -> str | None:
+    """The kind of motion of one clip from its ``meta.json`` entry: ``"dataset:content"``, sides
+    swapped for a mirrored clip ('wave-left-hand' -> 'wave-right-hand'); None without a content."""
+    content = str(entry.get("content") or "").strip()
+    if not content:
+        return None
+    return f"{entry.get('dataset', '?')}:{mirrored_content(content) if mirrored else content}"
+
+
 __all__: Sequence[str] = ("captions_for", "pos_tokens", "humanml_text_line", "swap_sides", "infer_dataset",
-                          "mirrored_content", "all_labels", "CONTENT_PHRASES", "STYLE_PHRASES", "STYLES")
+                          "mirrored_content", "motion_kind", "all_labels", "CONTENT_PHRASES", "STYLE_PHRASES", "STYLES")

@@ -19,6 +19,7 @@ did not use (spec §9.7).
 """
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -221,6 +222,23 @@ class MotionDataset(Dataset):
         """(N,) item lengths before cropping, capped at max_len (for length bucketing)."""
         return np.array([min(e.length, self.max_len) for e in self.entries], dtype=np.int64)
 
+    def kind_repeats(self, threshold: float) -> np.ndarray:
+        """``(N,)`` repeat factors that balance kinds of motion (LVIS repeat-factor sampling):
+        an item whose kind (:func:`omni.data.captions.motion_kind` from ``meta.json``; its clip
+        id if unlabelled) makes up a share ``f`` of the items is repeated ``max(1, sqrt(threshold
+        / f))`` times an epoch, so four kicks among 2,630 clips are not drowned by the walks."""
+        from omni.data.captions import motion_kind
+
+        meta_path = self.root / "meta.json"
+        meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+        kinds = []
+        for e in self.entries:
+            info = meta.get(e.motion_id, {})
+            kinds.append(motion_kind(info, bool(info.get("mirrored"))) or e.motion_id)
+        names, index, counts = np.unique(kinds, return_inverse=True, return_counts=True)
+        share = counts[index] / len(kinds)
+        return np.maximum(1.0, np.sqrt(float(threshold) / share))
+
     def __len__(self) -> int:
         return len(self.entries)
 
@@ -346,13 +364,19 @@ def collate(items: Sequence[dict[str, Any]], pad_to: int | None = None, extras: 
 
 class BucketBatchSampler(Sampler[list[int]]):
     """Length-bucketed batches: shuffle, cut into pools of ``pool_batches`` batches, sort each pool
-    by length, batch it, shuffle the batches. Padding stays small and every epoch differs."""
+    by length, batch it, shuffle the batches. Padding stays small and every epoch differs.
+
+    ``repeats`` ``(N,)`` >= 1 (repeat-factor sampling, as LVIS): item ``i`` appears
+    ``floor(r_i)`` times an epoch, plus once more with probability ``r_i - floor(r_i)``."""
 
     def __init__(self, lengths: Sequence[int], batch_size: int, shuffle: bool = True, drop_last: bool = False,
-                 seed: int | None = None, pool_batches: int = 50) -> None:
+                 seed: int | None = None, pool_batches: int = 50, repeats: Sequence[float] | None = None) -> None:
         if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
             raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
         self.lengths = np.asarray(lengths, dtype=np.int64)
+        self.repeats = None if repeats is None else np.asarray(repeats, dtype=np.float64)
+        if self.repeats is not None and (self.repeats.shape != self.lengths.shape or not (self.repeats >= 1).all()):
+            raise ValueError("repeats must be one factor >= 1 per item")
         self.batch_size, self.shuffle, self.drop_last = int(batch_size), shuffle, drop_last
         self.seed, self.pool_batches, self.epoch = seed, int(pool_batches), 0
 
@@ -360,9 +384,13 @@ class BucketBatchSampler(Sampler[list[int]]):
         self.epoch = int(epoch)
 
     def _batches(self) -> list[list[int]]:
-        n = len(self.lengths)
         rng = np.random.default_rng(None if self.seed is None else [self.seed, self.epoch])
-        order = rng.permutation(n) if self.shuffle else np.arange(n)
+        items = np.arange(len(self.lengths))
+        if self.repeats is not None:
+            whole = np.floor(self.repeats)
+            items = np.repeat(items, (whole + (rng.random(len(items)) < self.repeats - whole)).astype(np.int64))
+        n = len(items)
+        order = items[rng.permutation(n)] if self.shuffle else items
         pool = self.batch_size * self.pool_batches if self.shuffle else n
         batches: list[list[int]] = []
         for p in range(0, n, pool):
@@ -382,6 +410,8 @@ class BucketBatchSampler(Sampler[list[int]]):
         return iter(batches)
 
     def __len__(self) -> int:
+        if self.repeats is not None:      # the epoch's own draw (deterministic for a seeded sampler)
+            return len(self._batches())
         n = len(self.lengths)
         return n // self.batch_size if self.drop_last else math.ceil(n / self.batch_size)
 
