@@ -89,6 +89,43 @@ def test_foot_cleanup_locks_a_sliding_foot_and_keeps_controls(reference_dir: Pat
     assert not detect_contacts(sliding + np.array([0, 2.0, 0]))["left"].any()  # feet in the air: no contact
 
 
+def test_foot_cleanup_stops_a_glide_and_keeps_a_real_walk(reference_dir: Path, real_clips: dict):
+    """Root over the feet: a standing pose gliding 1 cm a frame (0.2 m/s) with both feet on the
+    floor stands after the cleanup; a real walk keeps its travel; with a control nothing but the
+    legs moves (the glide stays, the controlled joint stays on its target)."""
+    from omni.motion.foot_cleanup import FootCleanupConfig, anchor_root
+
+    real = _walk(reference_dir)[:120]
+    stand = int(np.argmin(real[:, [10, 11], 1].max(-1)))            # both toes nearest the floor
+    pose = real[stand] - [0.0, real[stand][:, 1].min(), 0.0]
+    glide = np.stack([pose + [0.0, 0.0, 0.01 * f] for f in range(100)])
+    cleaned, contacts = clean_feet(glide)
+    assert contacts["left"].all() and contacts["right"].all()
+    assert np.abs(cleaned[:, 0, [0, 2]] - glide[0, 0, [0, 2]]).max() < 0.01          # it stands
+    body = [j for j in range(22) if j not in (4, 5, 7, 8, 10, 11)]                # all but the IK'd legs
+    assert np.allclose(cleaned[:, body, 1], glide[:, body, 1], atol=1e-5)            # heights kept
+    travelled = 0
+    for label, joints in real_clips.values():        # real walks and runs keep their travel (±10 %)
+        if label in ("walk", "run", "dash", "walk_back"):
+            walked = np.linalg.norm(joints[-1, 0, [0, 2]] - joints[0, 0, [0, 2]])
+            kept, _ = clean_feet(joints)
+            assert walked > 1.0 and abs(np.linalg.norm(kept[-1, 0, [0, 2]] - kept[0, 0, [0, 2]]) - walked) < 0.1 * walked
+            travelled += 1
+    assert travelled >= 4
+    mask = np.zeros(glide.shape, dtype=bool)
+    mask[50, 21] = True
+    pinned, _ = clean_feet(glide, control_mask=mask)
+    assert np.array_equal(pinned[:, :4], glide[:, :4].astype(np.float32)) and np.array_equal(pinned[50, 21], glide[50, 21].astype(np.float32))
+    off, _ = clean_feet(glide, config=FootCleanupConfig(anchor_root=False))
+    assert np.array_equal(off[:, 0], glide[:, 0].astype(np.float32))
+    # the correction is a pure horizontal shift of the whole body, its total kept by the smoothing
+    shifted = anchor_root(glide, contacts, smooth_frames=2.0)
+    assert np.allclose(shifted - shifted[:, :1], glide - glide[:, :1])
+    assert np.allclose(shifted[-1, 0, 2], glide[0, 0, 2] + 0.01 * 2, atol=0.011)
+    with pytest.raises(ValueError, match="anchor_root"):
+        FootCleanupConfig(anchor_root=1)
+
+
 @pytest.fixture(scope="module")
 def tiny_pipe():
     from omni.pipeline import OmniControlPipeline

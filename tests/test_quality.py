@@ -29,6 +29,14 @@ def test_realism_measures(real_clips):
     jittered = walk + np.random.default_rng(0).normal(0, 0.03, walk.shape)
     jr = realism_metrics(jittered)
     assert jr["accel_m_s2"] > 3 * r["accel_m_s2"] and jr["bone_cv_pct"] > 5 and jr["skating"] >= r["skating"]
+    # a glide: the walk's standing pose carried forward at 0.3 m/s, feet on the floor. The
+    # official skating ratio (0.5 m/s threshold) does not see it; glide_share does
+    stand = int(np.argmin(walk[:, [10, 11], 1].max(-1)))
+    pose = walk[stand] - [0.0, walk[stand][:, 1].min(), 0.0]
+    glide = np.stack([pose + [0.0, 0.0, 0.015 * f] for f in range(60)])
+    g = realism_metrics(glide)
+    assert g["skating"] == 0 and g["glide_share"] == 1.0 and r["glide_share"] < 0.02
+    assert realism_metrics(frozen)["glide_share"] == 0
 
 
 def test_quality_config_validation():
@@ -77,7 +85,10 @@ def test_quality_report_schema_on_a_tiny_run(probe_data, tiny_evaluator, tmp_pat
     assert walk["real_pass_rate"] == 1.0 and set(walk["adversary_pass_rate"].values()) == {0.0}
     assert data["probes"]["kick"]["real_pass_rate"] is None       # no kick clip in this data
     assert 0.0 <= walk["generated_pass_rate"] <= 1.0
-    assert set(data["realism"]["walk"]["generated"]) == set(REALISM_KEYS)
+    assert set(data["realism"]["walk"]["generated"]) == set(data["realism"]["walk"]["generated_cleaned"]) == set(REALISM_KEYS)
+    # the same samples measured as the studio shows them (foot cleanup on): never more skating
+    for rec in data["samples"]:
+        assert rec["realism_cleaned"]["skating"] <= rec["realism"]["skating"] + 1e-9
     assert len(data["samples"]) == 12 and {"label", "prompt", "passed", "failed", "realism"} <= set(data["samples"][0])
     assert list(data["control"]) == ["sparse_2", "dense_100", "inbetween"]
     for name, c in data["control"].items():
@@ -97,6 +108,7 @@ def test_quality_report_schema_on_a_tiny_run(probe_data, tiny_evaluator, tmp_pat
     assert data["generation_settings"]["control"]["steps"] == 2 and data["generation_settings"]["control"]["guidance"]
     assert "seed" not in data["generation_settings"]["text"]
     summary = data["summary"]
+    assert {"skating_generated_cleaned", "glide_generated", "glide_generated_cleaned", "glide_real"} <= set(summary)
     assert summary["prompt_pass_rate"] == pytest.approx(np.mean([s["passed"] for s in data["samples"]]))
     assert data["timing"]["generated_samples"] == 12 + 6 + 4
     md = paths["md"].read_text()

@@ -38,6 +38,7 @@ from tqdm.auto import tqdm
 from omni.control import inbetween
 from omni.data.loader import keyframe_count, read_texts
 from omni.motion import skeleton as sk
+from omni.motion.foot_cleanup import clean_feet
 
 from . import metrics, smoothness
 from .probes import ACTION_LABELS, LOCOMOTION_LABELS, PROBES, action_label, adversarial_motions, probe_features
@@ -205,6 +206,11 @@ class Generator:
         self.settings_seen: dict[str, dict[str, Any]] = {}   # "text" / "control" -> what generate() used
         self._check_options()
 
+    @property
+    def foot_cleanup(self) -> bool:
+        """Are the samples already foot-cleaned (``--option foot_cleanup=true``)?"""
+        return bool(self.options.get("foot_cleanup", False))
+
     def _check_options(self) -> None:
         """Validate everything before the long run: each option must be a keyword of
         ``generate`` or one of its overrides, and the overrides must pass ``check_inputs``."""
@@ -252,9 +258,12 @@ def prompt_following(gen: Generator, cfg: QualityConfig, lengths: dict[str, int]
             for si, joints in enumerate(res.joints):
                 feats = probe_features(joints)
                 result = PROBES[lab].check(feats)
+                # the studio shows a motion with its foot cleanup on (a toggle, on by default):
+                # measure what it shows too, on the same sample
+                cleaned = clean_feet(joints, res.features[si])[0] if not gen.foot_cleanup else joints
                 records.append({"label": lab, "prompt": prompt, "seed": seed, "sample": si, "length": length,
                                 "passed": result.passed, "failed": list(result.failed), "values": result.values,
-                                "realism": realism_metrics(joints)})
+                                "realism": realism_metrics(joints), "realism_cleaned": realism_metrics(cleaned)})
                 examples.setdefault(lab, joints.astype(np.float64))
             if bar is not None:
                 bar.update(cfg.prompt_seeds)
@@ -420,8 +429,9 @@ def _label_tables(cfg: QualityConfig, real: dict[str, dict[str, Any]], records: 
             "adversary_pass_rate": ref["adversary_pass_rate"] if ref else None,
         }
         gen_real = _mean([r["realism"] for r in recs], REALISM_KEYS)
-        realism[lab] = {"generated": gen_real, "real": ref["realism"] if ref else None,
-                        "locomotion": lab in LOCOMOTION_LABELS}
+        realism[lab] = {"generated": gen_real, "generated_cleaned": _mean([r["realism_cleaned"] for r in recs],
+                                                                          REALISM_KEYS),
+                        "real": ref["realism"] if ref else None, "locomotion": lab in LOCOMOTION_LABELS}
     return probes, realism
 
 
@@ -446,7 +456,11 @@ def _summary(probes: dict[str, Any], realism: dict[str, Any], records: list[dict
         "labels_compared": len(ratios),
         "accel_ratio_median": float(np.median(ratios)) if ratios else None,
         "skating_generated": label_mean("generated", "skating"),
+        "skating_generated_cleaned": label_mean("generated_cleaned", "skating"),
         "skating_real": label_mean("real", "skating"),
+        "glide_generated": label_mean("generated", "glide_share"),
+        "glide_generated_cleaned": label_mean("generated_cleaned", "glide_share"),
+        "glide_real": label_mean("real", "glide_share"),
         "bone_cv_pct_generated_max": max((r["realism"]["bone_cv_pct"] for r in records), default=None),
         "bone_cv_pct_real_max": max((v["real"]["bone_cv_pct"] for v in realism.values() if v["real"]), default=None),
     }

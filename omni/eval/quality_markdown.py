@@ -14,7 +14,7 @@ CONTROL_HEADERS = {
     "accel_m_s2": "accel m/s²", "skating": "skating",
 }
 SHARE_KEYS = {"keyframe_spike_share", "neighbor_excess_share", "speed_spike_share", "penetration_share",
-              "float_share"}
+              "float_share", "glide_share"}
 
 
 def _num(v: Any, key: str = "") -> str:
@@ -78,6 +78,10 @@ def to_markdown(result: dict[str, Any], png: str | None = "quality.png") -> str:
              f"{s['labels_within_1_3x_real_accel']} of {s.get('labels_compared', len(result['realism']))}",
              f"median ratio generated / real {_num(s['accel_ratio_median'])}×"],
             ["foot skating (label mean)", _num(s["skating_generated"]), f"real: {_num(s.get('skating_real'))}"],
+            ["foot skating with the studio's foot cleanup", _num(s.get("skating_generated_cleaned")), ""],
+            ["frames gliding (body travels, no foot still; label mean)", _num(s.get("glide_generated"), "glide_share"),
+             f"real: {_num(s.get('glide_real'), 'glide_share')}; with the cleanup: "
+             f"{_num(s.get('glide_generated_cleaned'), 'glide_share')}"],
             ["largest bone-length CV of any sample", f"{_num(s['bone_cv_pct_generated_max'])} %",
              f"real: {_num(s.get('bone_cv_pct_real_max'))} %"]]
     if "control_error_mean_cm" in s:
@@ -125,6 +129,14 @@ def to_markdown(result: dict[str, Any], png: str | None = "quality.png") -> str:
             cells.append(f"{_num(g.get(k), k)} / {_num(re.get(k), k)}")
         rows.append([lab] + cells)
     lines += _table(["label"] + [REALISM_HEADERS[k] for k in REALISM_KEYS], rows) + [""]
+    lines += ["With the studio's foot cleanup (`foot_cleanup=True`: planted feet locked by leg IK and, "
+              "without a control, the body carried over them), on the same samples: generated / real.", ""]
+    rows = []
+    for lab, r in result["realism"].items():
+        g, re = r.get("generated_cleaned") or {}, r["real"] or {}
+        rows.append([lab] + [f"{_num(g.get(k), k)} / {_num(re.get(k), k)}" for k in ("skating", "glide_share",
+                                                                                   "accel_m_s2")])
+    lines += _table(["label", "skating", "gliding", "accel m/s²"], rows) + [""]
 
     # 3. control
     if result["control"]:

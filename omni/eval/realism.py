@@ -12,7 +12,11 @@ report with real clips of the same action:
 * ``float_share``: the share of frames whose lowest joint is more than 5 cm above the floor
   (flight phases of runs and jumps count too: compare with the real clips of the label);
 * ``speed_spike_share``: the share of joint-frames whose per-frame travel exceeds twice the
-  joint's 95th percentile in real motion (``real_motion_stats.json``): teleports and flutter.
+  joint's 95th percentile in real motion (``real_motion_stats.json``): teleports and flutter;
+* ``glide_share``: the share of frames where the body travels (pelvis faster than 0.15 m/s)
+  with both feet on the floor and neither standing still (the slower toe moves at half the
+  pelvis' speed or more): a glide. The skating ratio misses it below its 0.5 m/s threshold
+  (measured: a "kick" drifting forward at 0.2 m/s scored a skating ratio of 0.01).
 """
 from __future__ import annotations
 
@@ -30,15 +34,18 @@ MIN_SUPPORT_FRAMES = 2       # a single-support phase must last 0.1 s to count
 PENETRATION_M = 0.02
 FLOAT_M = 0.05
 SPEED_SPIKE_FACTOR = 2.0
+GLIDE_SPEED_M_S = 0.15       # the pelvis travels faster than this ...
+GLIDE_FOOT_SHARE = 0.5       # ... and the slower toe, low, at least this share of its speed
 
 REALISM_KEYS: tuple[str, ...] = (
     "accel_m_s2", "jerk_m_s3", "skating", "bone_cv_pct", "contact_alternations_per_s", "penetration_cm",
-    "penetration_share", "float_share", "speed_spike_share",
+    "penetration_share", "float_share", "speed_spike_share", "glide_share",
 )
 REALISM_HEADERS: dict[str, str] = {
     "accel_m_s2": "accel m/s²", "jerk_m_s3": "jerk m/s³", "skating": "skating", "bone_cv_pct": "bone CV %",
     "contact_alternations_per_s": "foot alt./s", "penetration_cm": "below floor cm",
     "penetration_share": "frames < −2 cm", "float_share": "frames > 5 cm up", "speed_spike_share": "speed spikes",
+    "glide_share": "gliding",
 }
 
 
@@ -84,6 +91,17 @@ def speed_spike_share(joints: np.ndarray) -> float:
     return float((travel > limit).mean())
 
 
+def glide_share(joints: np.ndarray) -> float:
+    """Share of frame pairs where the body glides (see the module docstring), ``joints (T, 22, 3)``."""
+    j = _check(joints)
+    speed = np.linalg.norm(np.diff(j[:, :, [0, 2]], axis=0), axis=-1) * sk.FPS        # (T-1, 22)
+    feet = list(sk.SKATING_JOINTS)
+    low = (j[1:, feet, 1] < CONTACT_HEIGHT_M).all(-1) & (j[:-1, feet, 1] < CONTACT_HEIGHT_M).all(-1)
+    pelvis = speed[:, 0]
+    gliding = (pelvis > GLIDE_SPEED_M_S) & low & (speed[:, feet].min(-1) >= GLIDE_FOOT_SHARE * pelvis)
+    return float(gliding.mean())
+
+
 def realism_metrics(joints: np.ndarray) -> dict[str, float]:
     """Every :data:`REALISM_KEYS` measure of one motion ``joints (T >= 4, 22, 3)``."""
     j = _check(joints)
@@ -99,4 +117,5 @@ def realism_metrics(joints: np.ndarray) -> dict[str, float]:
         "penetration_share": float((lowest < -PENETRATION_M).mean()),
         "float_share": float((lowest > FLOAT_M).mean()),
         "speed_spike_share": speed_spike_share(j),
+        "glide_share": glide_share(j),
     }

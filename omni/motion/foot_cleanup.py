@@ -5,12 +5,18 @@
    the toe joint low (``height_max``) and slow (``speed_max``) — or the kinematics alone are
    unambiguous (very low and very slow). One- and two-frame gaps are closed, segments shorter
    than ``min_frames`` dropped.
-2. *Lock*: during a contact segment the toe joint is pinned to one point (the segment's
+2. *Root over the feet* (``anchor_root``, only for a motion without any control): a planted
+   foot does not move, so the body does — every frame's horizontal travel is corrected by the
+   mean slide of the feet planted on both that frame and the one before (lightly smoothed, so
+   a change of stance does not jerk the root). A "kick" the network renders as a standing pose
+   drifting forward at the data's mean root speed (0.55 m/s) then stands; a walk walks over
+   its stance feet. With a control it is off: shifting the body would move a controlled joint.
+3. *Lock*: during a contact segment the toe joint is pinned to one point (the segment's
    median x/z, its median height clamped to the floor), blended in and out over
    ``blend_frames`` so nothing jumps.
-3. *Leg IK*: the ankle and toe move by the same offset and the knee is re-solved analytically
+4. *Leg IK*: the ankle and toe move by the same offset and the knee is re-solved analytically
    (two-bone IK with the original knee as the pole), so thigh and shin keep their lengths.
-   The hips never move, so nothing above the legs changes.
+   The hips never move in this step, so nothing above the legs changes.
 
 A frame where the user controls any joint of that leg (knee, ankle, toe) is never touched, and
 the lock fades out ``blend_frames`` before it: a controlled joint stays exactly on its target.
@@ -41,8 +47,14 @@ class FootCleanupConfig:
     sure_speed: float = 1.0
     min_frames: int = 3
     blend_frames: int = 3
+    anchor_root: bool = True      # the body moves over its planted feet (motions without a control)
+    anchor_smooth_frames: float = 1.0   # Gaussian sigma of the root correction's per-frame steps
 
     def __post_init__(self) -> None:
+        if not isinstance(self.anchor_root, bool):
+            raise ValueError(f"FootCleanupConfig.anchor_root must be True or False, got {self.anchor_root!r}")
+        if not self.anchor_smooth_frames >= 0:
+            raise ValueError(f"FootCleanupConfig.anchor_smooth_frames must be >= 0, got {self.anchor_smooth_frames!r}")
         for name in ("height_max", "speed_max", "sure_height", "sure_speed"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"FootCleanupConfig.{name} must be > 0, got {getattr(self, name)!r}")
@@ -88,6 +100,34 @@ def detect_contacts(joints: np.ndarray, features: np.ndarray | None = None,
     return out
 
 
+def anchor_root(joints: np.ndarray, contacts: dict[str, np.ndarray], smooth_frames: float = 1.0) -> np.ndarray:
+    """``joints (T, 22, 3)`` shifted horizontally, frame by frame, so that the feet planted on a
+    frame and the one before (``contacts`` per side, (T,) bool) do not slide: each frame's step
+    is minus their mean toe travel, smoothed by a Gaussian of ``smooth_frames`` (0: none), then
+    accumulated. Heights never change."""
+    t = joints.shape[0]
+    step = np.zeros((t, 2))
+    count = np.zeros(t)
+    for side, (_, _, _, toe) in LEGS.items():
+        both = np.r_[False, contacts[side][1:] & contacts[side][:-1]]
+        travel = np.zeros((t, 2))
+        travel[1:] = joints[1:, toe][:, [0, 2]] - joints[:-1, toe][:, [0, 2]]
+        step -= np.where(both[:, None], travel, 0.0)
+        count += both
+    step = step / np.maximum(count, 1)[:, None]
+    if smooth_frames > 0 and t > 1:
+        radius = int(np.ceil(3 * smooth_frames))
+        kernel = np.exp(-0.5 * (np.arange(-radius, radius + 1) / smooth_frames) ** 2)
+        kernel /= kernel.sum()
+        padded = np.pad(step, ((radius, radius), (0, 0)))   # zero steps outside: the total is kept
+        step = np.stack([np.convolve(padded[:, k], kernel, mode="valid") for k in range(2)], -1)
+    shift = np.cumsum(step, axis=0)
+    out = joints.copy()
+    out[:, :, 0] += shift[:, None, 0]
+    out[:, :, 2] += shift[:, None, 1]
+    return out
+
+
 def _ramp_weights(flags: np.ndarray, blend: int) -> np.ndarray:
     """1 inside contact segments, fading linearly to 0 over ``blend`` frames outside them."""
     t = len(flags)
@@ -118,7 +158,8 @@ def two_bone_ik(hip: np.ndarray, knee: np.ndarray, ankle_target: np.ndarray, l1:
 
 def clean_feet(joints: np.ndarray, features: np.ndarray | None = None, control_mask: np.ndarray | None = None,
                config: FootCleanupConfig = FootCleanupConfig()) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """Lock planted feet. ``joints (T, 22, 3)`` metres, ``features (T, 263)`` un-normalised (for
+    """Lock planted feet (without a control, first carry the body over them: :func:`anchor_root`).
+    ``joints (T, 22, 3)`` metres, ``features (T, 263)`` un-normalised (for
     the contact channels), ``control_mask (T, 22, 3)`` bool (frames/joints the user pinned).
 
     Returns (cleaned joints (T, 22, 3) float32, the contacts used per side)."""
@@ -132,8 +173,10 @@ def clean_feet(joints: np.ndarray, features: np.ndarray | None = None, control_m
         raise ValueError(f"control_mask: expected ({t}, {sk.NUM_JOINTS}, 3), got {np.shape(control_mask)}")
     from omni.motion.representation import TARGET_BONE_LENGTHS
 
-    out = joints.copy()
     contacts = detect_contacts(joints, features, config)
+    if config.anchor_root and (control_mask is None or not np.asarray(control_mask).any()):
+        joints = anchor_root(joints, contacts, config.anchor_smooth_frames)
+    out = joints.copy()
     for side, (hip, knee, ankle, toe) in LEGS.items():
         flags = contacts[side]
         if not flags.any():
