@@ -58,6 +58,11 @@ SETTINGS: dict[str, dict] = {
     # keeping planted feet planted (contact_weight, off by default).
     "no_route_legs": {"preset": "default", "route_legs": False},
     "contacts10": {"preset": "default", "guidance_contact_weight": 10.0},
+    # Each step's guidance starts from the previous step's correction (warm_start) or from zero.
+    "warm_start": {"preset": "default", "guidance_warm_start": True},
+    "cold_start": {"preset": "default", "guidance_warm_start": False},
+    # What the studio shows (its foot-cleanup toggle is on by default).
+    "default_cleanup": {"preset": "default", "foot_cleanup": True},
 }
 
 

@@ -253,19 +253,27 @@ class LbfgsGuidance(RuleGuidance):
     the features carry every joint relative to the root, so without it the planted feet slide
     with the root: a dense pelvis path turned a real walk into a glide (measured).
     fill_gaps: up to this many unkeyed frames between two keys of a joint's axis are keyed too,
-    linearly interpolated (:func:`fill_short_gaps`), in the guidance and the polish."""
+    linearly interpolated (:func:`fill_short_gaps`), in the guidance and the polish.
+    warm_start: each step's correction starts from the previous step's (per sample) instead of
+    from zero. The network re-predicts the motion from its prior at every step, largely
+    ignoring the corrected input (measured: a walk's pelvis keys 0.5-1.3 m off before every
+    step's guidance, 0.36 m after its 5 iterations), so a cold start spends every step
+    re-finding the same displacement and only the last steps' 100 iterations meet the keys."""
     rule: ClassVar[str] = "lbfgs"
     smooth_frames: float = 0.0
     bone_weight: float = 0.0
     despike_frames: float = 0.0
     contact_weight: float = 0.0
     fill_gaps: int = 0
+    warm_start: bool = False
 
     def _validate(self, owner: str) -> None:
         super()._validate(owner)
         for name in ("smooth_frames", "bone_weight", "despike_frames", "contact_weight"):
             _check_number(owner, name, getattr(self, name))
         _check_int(owner, "fill_gaps", self.fill_gaps)
+        if not isinstance(self.warm_start, bool):
+            raise ValueError(f"{owner}.warm_start must be True or False, got {self.warm_start!r}")
 
 
 RULE_CONFIGS: dict[str, type[RuleGuidance]] = {
@@ -298,7 +306,10 @@ def make_guidance(rule: str = "lbfgs", **settings: Any) -> RuleGuidance:
 # contact_weight stays 0: measured side by side (benchmarks/control_quality.py `contacts10`), it
 # halved nothing a viewer sees (pelvis circle skating unchanged, a tired walk's feet alternate more
 # but skate more, the README kick skates less).
-SPIKE_FREE = {"smooth_frames": 8.0, "bone_weight": 1.0, "despike_frames": 1.5, "polish_iters": 60, "fill_gaps": 1}
+# warm_start measured (benchmarks/control_quality.py --settings cold_start,warm_start, 2 seeds):
+# keyframe error pelvis circle 1.42 -> 0.85 cm, lift box 0.21 -> 0.05, in-between 0.83 -> 0.58, no spikes.
+SPIKE_FREE = {"smooth_frames": 8.0, "bone_weight": 1.0, "despike_frames": 1.5, "polish_iters": 60, "fill_gaps": 1,
+              "warm_start": True}
 GUIDANCE_PRESETS: dict[str, RuleGuidance] = {
     # The official inference exactly (use with T = 1000 DDPM steps): K_e 10, K_l 500, T_s 10,
     # τ = 20·max(Σ_t, 0.01)/V, frame-0 gradient zeroed, guiding μ_t, no early exit.
@@ -442,6 +453,7 @@ class SpatialGuidance:
         self.config, self.feature_norm, self.hint_norm = config, feature_norm, hint_norm
         self.extra_loss = extra_loss   # constraint terms (omni.constraints.ConstraintLoss) or None
         self.stats = GuidanceStats()
+        self._warm: dict[int, torch.Tensor] = {}   # sample -> last correction (LbfgsGuidance.warm_start)
         # decode() runs once per guidance iteration (thousands per sample): keep the
         # de-normalisation tensors per (device, dtype) instead of re-uploading them each time.
         self._feature_stats: dict[tuple[torch.device, torch.dtype], tuple[torch.Tensor, torch.Tensor]] = {}
@@ -599,7 +611,11 @@ class SpatialGuidance:
                 continue
             planted = (self.planted_feet(reference[b:b + 1], mask[b:b + 1])
                        if reference is not None and bool(reference_samples[b]) else None)
-            out, n, e0, e1 = self._lbfgs_one(mu[b:b + 1], k, target[b:b + 1], mask[b:b + 1], frame_keep, planted)
+            warm = self._warm.get(b) if getattr(self.config, "warm_start", False) else None
+            out, n, e0, e1, z = self._lbfgs_one(mu[b:b + 1], k, target[b:b + 1], mask[b:b + 1], frame_keep,
+                                                planted, warm)
+            if getattr(self.config, "warm_start", False):
+                self._warm[b] = z
             outs.append(out)
             evals, before, after = evals + n, before + [e0], after + [e1]
         self.stats.calls.append({"t": t, "iterations": evals, "max_error_before": max(before),
@@ -607,10 +623,11 @@ class SpatialGuidance:
         return torch.cat(outs)
 
     def _lbfgs_one(self, mu: torch.Tensor, k: int, target: torch.Tensor, mask: torch.Tensor,
-                   frame_keep: torch.Tensor, planted: torch.Tensor | None
-                   ) -> tuple[torch.Tensor, int, float, float]:
-        """:meth:`_lbfgs` on one sample (``mu [1, T, 263]``; ``planted`` from :meth:`planted_feet`):
-        (guided μ, function evaluations, worst error before, after).
+                   frame_keep: torch.Tensor, planted: torch.Tensor | None, warm: torch.Tensor | None = None
+                   ) -> tuple[torch.Tensor, int, float, float, torch.Tensor]:
+        """:meth:`_lbfgs` on one sample (``mu [1, T, 263]``; ``planted`` from :meth:`planted_feet`;
+        ``warm``: the displacement to start from, else zero): (guided μ, function evaluations,
+        worst error before, after, the displacement found).
 
         The variable is a displacement ``z`` of the guided features: ``μ' = μ + S z`` with
         ``S`` a per-sample temporal Gaussian (``smooth_frames``; identity when 0), plus the
@@ -622,7 +639,8 @@ class SpatialGuidance:
         base = mu[..., :GUIDED_FEATURES].detach()
         if cfg.despike_frames > 0:
             base = despike(base, mask, cfg.despike_frames, max(cfg.smooth_frames, 2 * cfg.despike_frames))
-        x = torch.zeros_like(base, requires_grad=True)
+        x = (warm.detach().clone() if warm is not None and warm.shape == base.shape
+             else torch.zeros_like(base)).requires_grad_(True)
         # Smooth at every step, the last ones included: measured, an unsmoothed final correction
         # teleports again (kick: 1.9 m second difference), since the model pulls each step's
         # smooth correction back towards its prior and the last step has to redo it.
@@ -679,7 +697,7 @@ class SpatialGuidance:
             after = float(keyframe_errors(joints_out, target, mask).max())
             if self.extra_loss is not None:
                 after = max(after, float(self.extra_loss(joints_out, True)[1].max()))
-        return out, evals[0], before, after
+        return out, evals[0], before, after, x.detach()
 
     def polish(self, x0: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
                frame_mask: torch.Tensor | None = None) -> torch.Tensor:

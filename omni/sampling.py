@@ -38,7 +38,7 @@ OVERRIDES: dict[str, str | None] = {
     "guidance_smooth_frames": "smooth_frames", "guidance_bone_weight": "bone_weight",
     "guidance_despike_frames": "despike_frames", "guidance_polish_iters": "polish_iters",
     "guidance_polish_accel": "polish_accel", "guidance_contact_weight": "contact_weight",
-    "guidance_fill_gaps": "fill_gaps",
+    "guidance_fill_gaps": "fill_gaps", "guidance_warm_start": "warm_start",
     "realism": None, "foot_cleanup": None, "init": None, "init_strength": None, "init_fit": None,
     "route_legs": None,
 }

@@ -181,6 +181,27 @@ def test_early_exit_stops(norms):
     assert g.stats.calls[-1]["iterations"] == 0 and torch.equal(out, mu)
 
 
+def test_warm_start_resumes_from_the_last_correction(norms):
+    """LbfgsGuidance.warm_start: a network that re-predicts the same uncorrected motion every
+    step (as ours largely does) starts the next step's guidance from the last step's correction:
+    its error before guidance is then the last step's error after, not the full offset again."""
+    fn, hn = norms
+    mu = torch.zeros(1, 40, 263)
+    cfg = make_guidance("lbfgs", iters_early=3, iters_late=3, late_threshold=0, smooth_frames=4.0, tol=None)
+    target, mask = _targets()
+    target, mask = target[:, :40], mask[:, :40]
+    cold, warm = SpatialGuidance(cfg, fn, hn), SpatialGuidance(cfg.replace(warm_start=True), fn, hn)
+    for _ in range(3):
+        cold(mu, 30, 1e-3, target, mask)
+        warm(mu, 30, 1e-3, target, mask)
+    c, w = cold.stats.calls, warm.stats.calls
+    assert all(x["max_error_before"] == pytest.approx(c[0]["max_error_before"]) for x in c)   # cold: from scratch
+    assert w[1]["max_error_before"] == pytest.approx(w[0]["max_error_after"], rel=1e-4)
+    assert w[2]["max_error_after"] < w[1]["max_error_after"] < c[2]["max_error_after"]
+    with pytest.raises(ValueError, match="warm_start"):
+        cfg.replace(warm_start=1)
+
+
 def test_no_keyframes_is_a_no_op_and_bad_input(norms):
     g = SpatialGuidance(GUIDANCE_PRESETS["paper"], *norms)
     mu = torch.randn(1, 24, 263)

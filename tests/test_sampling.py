@@ -93,7 +93,7 @@ CHANGES = {
     "adam": {"lr": 0.2, "lr_late": 0.01, "lr_decay": 0.1},
     "normalized": {"lr": 0.2, "lr_late": 0.01, "lr_decay": 0.1},
     "lbfgs": {"smooth_frames": 4.0, "bone_weight": 1.0, "despike_frames": 1.5, "contact_weight": 10.0,
-              "fill_gaps": 9},
+              "fill_gaps": 9, "warm_start": True},
 }
 # the fields every rule reads, changed so that they act on one of the two steps guided below
 # (t = 2 late, t = 7 early with T_s = 5): K_e, K_l, T_s 8 (t = 7 turns late), frame 0 (a pelvis
