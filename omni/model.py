@@ -56,8 +56,17 @@ class ModelConfig:
     # ("left" / "right": pooled cosine 0.98) stay apart. text_emb is then [B, 1 + N, text_dim]:
     # row 0 the pooled vector, rows 1.. the token states, all-zero rows = padding / no text.
     text_tokens: int = 0
+    # Input skip (ours): x0 = network + g(t) ⊙ x_t, g a per-feature gate of the timestep
+    # embedding, zero at initialisation (so a model grows it without changing its output). An
+    # x0-predicting network trained for thousands, not hundreds of thousands, of steps re-predicts
+    # the motion from its prior at every noise level (measured: x0 MSE 0.054 at t = 5 ... 300,
+    # while the input itself is 0.0003 ... 0.03 from x0 at t <= 100); the skip lets low noise
+    # keep what the input already holds. False = the official network.
+    input_skip: bool = False
 
     def __post_init__(self) -> None:
+        if not isinstance(self.input_skip, bool):
+            raise ValueError(f"ModelConfig.input_skip must be True or False, got {self.input_skip!r}")
         for name in ("latent_dim", "num_layers", "num_heads", "ff_size", "text_dim",
                      "num_features", "num_joints", "max_frames"):
             value = getattr(self, name)
@@ -294,6 +303,8 @@ class CMDM(nn.Module):
             self.text_token_pos = nn.Parameter(torch.randn(config.text_tokens, d) * 0.02)
             self.c_embed_text_tokens = nn.Linear(config.text_dim, d)
             self.c_text_token_pos = nn.Parameter(torch.randn(config.text_tokens, d) * 0.02)
+        if config.input_skip:
+            self.skip_gate = _zero_module(nn.Linear(d, config.num_features))
         if config.init_control_from_base:
             self.init_control_from_base()
 
@@ -418,7 +429,10 @@ class CMDM(nn.Module):
                                              self.zero_convs):
             c = c_layer(c, c_mask)
             s = layer(s, s_mask) + zero_conv(c)
-        return self.output_process(s[:, s.shape[1] - n:])
+        out = self.output_process(s[:, s.shape[1] - n:])
+        if cfg.input_skip:
+            out = out + self.skip_gate(self.embed_timestep(t)).unsqueeze(1) * x_t
+        return out
 
     def _check_inputs(self, x_t: Tensor, t: Tensor, text_emb: Tensor | None, hint: Tensor | None,
                       hint_mask: Tensor | None, frame_mask: Tensor | None) -> tuple[int, int]:

@@ -33,6 +33,7 @@ from omni.model import CMDM, ModelConfig
 from omni.text import TEXT_ENCODER_DIMS, shared_text_encoder
 
 JOINT_SAMPLING = ("official", "any", "multi")
+SKIP_GATE_LR_SCALE = 50.0   # the input skip's gate learns at this multiple of the learning rate
 LR_SCHEDULES = ("constant", "cosine")
 
 
@@ -74,6 +75,7 @@ class TrainConfig:
     text_tokens: int | None = None  # per-word text tokens (ModelConfig.text_tokens); None = the model's
     keep_every: int = 0           # also keep a weights-only copy every N steps in <out>_history/ (curves)
     balance_kinds: float = 0.0    # repeat-factor threshold balancing kinds of motion (0 = off; loader.kind_repeats)
+    input_skip: bool | None = None  # grow the input skip (ModelConfig.input_skip); None = the model's
 
     def __post_init__(self) -> None:
         self.data, self.out = Path(self.data), Path(self.out)
@@ -284,7 +286,12 @@ class Trainer:
         if cfg.ema_decay > 0:  # the averaged weights are what we ship and sample with
             import copy
             self.ema = copy.deepcopy(self.model).eval().requires_grad_(False)
-        self.optimizer = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        # The skip gate starts at zero and must reach ~1 at low noise: its own, larger step size
+        # (at lr 2e-4 Adam would need thousands of steps to move a weight by 0.5).
+        gate = [p for n, p in self.model.named_parameters() if n.startswith("skip_gate.")]
+        rest = [p for n, p in self.model.named_parameters() if not n.startswith("skip_gate.")]
+        groups = [{"params": rest, "lr_scale": 1.0}] + ([{"params": gate, "lr_scale": SKIP_GATE_LR_SCALE}] if gate else [])
+        self.optimizer = torch.optim.AdamW(groups, lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.diffusion = GaussianDiffusion(num_timesteps=1000, schedule="cosine")
 
         # Seeded datasets: item i of epoch e is a pure function of (seed, e, i) -> exact resume.
@@ -320,21 +327,26 @@ class Trainer:
             mc = replace(mc, text_dim=TEXT_ENCODER_DIMS[cfg.text_encoder])  # the encoder fixes text_dim
             if cfg.text_tokens is not None:
                 mc = replace(mc, text_tokens=cfg.text_tokens)
+            if cfg.input_skip is not None:
+                mc = replace(mc, input_skip=cfg.input_skip)
             return CMDM(mc), mc, cfg.text_encoder, None, None, {}
         src = cfg.init_from
         if src.is_dir():  # one of our checkpoint folders: its config, stats and text encoder
             ck = load_checkpoint(src)
             meta = {"init_from": str(src)}
-            if cfg.text_tokens is None or cfg.text_tokens == ck.config.text_tokens:
+            tokens = ck.config.text_tokens if cfg.text_tokens is None else cfg.text_tokens
+            skip = ck.config.input_skip if cfg.input_skip is None else cfg.input_skip
+            if (tokens, skip) == (ck.config.text_tokens, ck.config.input_skip):
                 return ck.model.train(), ck.config, ck.text_encoder_name, ck.feature_norm, ck.hint_norm, meta
-            # Grow (or drop) the word-token path: every shared weight comes from the checkpoint,
-            # the token projections start fresh.
-            mc = replace(ck.config, text_tokens=cfg.text_tokens)
+            # Grow (or drop) the word-token path / the input skip: every shared weight comes from
+            # the checkpoint, the token projections and the skip gate start fresh.
+            mc = replace(ck.config, text_tokens=tokens, input_skip=skip)
             model = CMDM(mc)
             missing, unexpected = model.load_state_dict(ck.model.state_dict(), strict=False)
-            fresh = sorted(k for k in missing if "text_token" not in k)
-            if fresh or any("text_token" not in k for k in unexpected):
-                raise ValueError(f"init_from {src}: cannot adapt to text_tokens={cfg.text_tokens}: "
+            grown = ("text_token", "skip_gate")
+            fresh = sorted(k for k in missing if not any(g in k for g in grown))
+            if fresh or any(not any(g in k for g in grown) for k in unexpected):
+                raise ValueError(f"init_from {src}: cannot adapt to text_tokens={tokens}, input_skip={skip}: "
                                  f"missing {fresh[:5]}, unexpected {unexpected[:5]}")
             meta["init_fresh_keys"] = sorted(missing)
             return model.train(), mc, ck.text_encoder_name, ck.feature_norm, ck.hint_norm, meta
@@ -451,7 +463,7 @@ class Trainer:
     def train_step(self, batch: dict) -> float:
         self.model.train()
         for group in self.optimizer.param_groups:
-            group["lr"] = self._lr(self.step)
+            group["lr"] = self._lr(self.step) * group.get("lr_scale", 1.0)
         loss = self.loss(self._to_device(batch))
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()

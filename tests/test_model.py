@@ -387,3 +387,21 @@ def test_word_tokens_keep_words_apart_and_drop_with_the_text():
         ModelConfig.tiny(text_tokens=-1)
     # the official layout has no token parameters
     assert not any("text_token" in k for k in CMDM(ModelConfig.tiny()).state_dict())
+
+
+def test_input_skip_starts_as_the_plain_network_and_is_validated():
+    """ModelConfig.input_skip: x0 = network + g(t) * x_t with a zero-initialised gate, so the
+    same weights give the same output until the gate learns; the official layout has no gate."""
+    torch.manual_seed(0)
+    plain = CMDM(ModelConfig.tiny()).eval()
+    skip = CMDM(replace(ModelConfig.tiny(), input_skip=True)).eval()
+    missing, unexpected = skip.load_state_dict(plain.state_dict(), strict=False)
+    assert set(missing) == {"skip_gate.weight", "skip_gate.bias"} and not unexpected
+    x, t = torch.randn(2, 30, 263), torch.tensor([5, 900])
+    with torch.no_grad():
+        assert torch.equal(plain(x, t, None, None, None), skip(x, t, None, None, None))
+        skip.skip_gate.bias.fill_(1.0)
+        assert torch.allclose(skip(x, t, None, None, None), plain(x, t, None, None, None) + x, atol=1e-5)
+    assert "skip_gate.weight" not in CMDM(ModelConfig.official()).state_dict()
+    with pytest.raises(ValueError, match="input_skip"):
+        ModelConfig(input_skip="yes")

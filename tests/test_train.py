@@ -262,6 +262,26 @@ def test_init_from_grows_word_tokens(tiny_data: Path, tmp_path: Path):
     assert tr.text.table.shape[1:] == (5, 384)
 
 
+def test_init_from_grows_the_input_skip(tiny_data: Path, tmp_path: Path):
+    """--input-skip on: the skip gate starts at zero (the grown model's output is the base's),
+    learns at SKIP_GATE_LR_SCALE x the learning rate, and a training step moves it."""
+    from omni.train import SKIP_GATE_LR_SCALE
+
+    base = tmp_path / "base"
+    train(_cfg(tiny_data, base, steps=1))
+    tr = Trainer(_cfg(tiny_data, tmp_path / "skip", init_from=base, input_skip=True, steps=1))
+    assert tr.model_config.input_skip and set(tr.init_meta["init_fresh_keys"]) == {"skip_gate.weight", "skip_gate.bias"}
+    ref = load_checkpoint(base).model.eval()
+    x, t = torch.randn(2, 40, 263), torch.tensor([3, 700])
+    with torch.no_grad():
+        assert torch.equal(ref(x, t, None, None, None), tr.model.eval()(x, t, None, None, None))
+    assert [g.get("lr_scale") for g in tr.optimizer.param_groups] == [1.0, SKIP_GATE_LR_SCALE]
+    tr.train_step(next(tr._batches()))
+    assert tr.model.skip_gate.bias.abs().max() > 0
+    train(_cfg(tiny_data, tmp_path / "skip", init_from=base, input_skip=True, steps=1))
+    assert load_checkpoint(tmp_path / "skip").config.input_skip
+
+
 def test_foot_contact_loss_measures_planted_feet_sliding(reference_dir: Path):
     """MDM's foot-contact loss: a real walk pays only its own small contact motion; the same walk
     with the whole body drifting sideways (planted feet sliding) pays more; frames outside the

@@ -50,6 +50,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--balance-kinds", type=float, default=0.0,
                         help="repeat rare kinds of motion: an item whose kind is a share f of the data is seen "
                              "max(1, sqrt(T / f)) times an epoch (T = this; 0 = off)")
+    parser.add_argument("--input-skip", default=None, choices=("on", "off"),
+                        help="grow (on) or drop (off) the input skip x0 = net + g(t) * x_t (default: the model's)")
     parser.add_argument("--text-tokens", type=int, default=None,
                         help="per-word text tokens (0 = official pooled layout; default: the model's)")
     parser.add_argument("--keep-every", type=int, default=0,
@@ -71,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.no_progress, bf16=args.bf16, ema_decay=args.ema_decay,
         hint_drop_prob=args.hint_drop_prob, vel_weight=args.vel_weight, foot_weight=args.foot_weight,
         text_tokens=args.text_tokens, balance_kinds=args.balance_kinds,
+        input_skip=None if args.input_skip is None else args.input_skip == "on",
         keep_every=args.keep_every,
     )
     summary = train(config)
