@@ -10,6 +10,10 @@ acceleration relative to the real test clips of the same label, foot skating, bo
 diversity (mean pairwise distance between the samples of one prompt), and *novelty*: the mean
 per-joint distance between a sample and the bank clip window it started from (0 = a replay) —
 a retrieval start must make new motion, not copy the bank. Plus seconds per sample.
+
+``kind_accuracy``: for every user prompt of every label (two picks each, seeds 0 and 1), the
+share whose retrieved clip is of the prompt's label, ranking by caption similarity plus the
+bank's kind classifier (the default) and by similarity alone (the classifier switched off).
 """
 from __future__ import annotations
 
@@ -44,6 +48,36 @@ def real_acceleration_by_label(data: Path, labels: list[str]) -> dict[str, float
         if lab in acc:
             acc[lab].append(float(mean_acceleration(np.load(data / "new_joints" / f"{mid}.npy"))[0]))
     return {lab: float(np.mean(v)) for lab, v in acc.items() if v}
+
+
+def kind_accuracy(pipe, data: Path) -> dict:
+    """Does retrieval start a prompt from a clip of its own label? With and without the kind
+    classifier (see the module docstring)."""
+    import copy
+
+    from omni.eval.probes import action_label
+    from omni.eval.prompts import USER_PROMPTS
+
+    meta = json.loads((data / "meta.json").read_text())
+    original = pipe.retrieval_bank
+    plain = copy.copy(original)
+    plain.kinds = plain.pair_kind = plain.kind_weight = plain.kind_bias = None
+    out: dict = {}
+    try:
+        for name, bank in (("similarity_and_kind", original), ("similarity_only", plain)):
+            pipe.retrieval_bank, hits = bank, {}
+            for lab, prompts in USER_PROMPTS.items():
+                got = []
+                for prompt in prompts:
+                    for seed in (0, 1):
+                        used = pipe.retrieval_init(prompt, 120, 1, seed, 120)[1][0]
+                        m = meta[used["clip"]]
+                        got.append(action_label(m["dataset"], m["content"], used["mirrored"]) == lab)
+                hits[lab] = float(np.mean(got))
+            out[name] = {"share": float(np.mean(list(hits.values()))), "labels": hits}
+    finally:
+        pipe.retrieval_bank = original
+    return out
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -116,7 +150,8 @@ def run(args: argparse.Namespace) -> dict:
                                    if strength is not None else None),
                      "s_per_sample": float(np.mean([v["s_per_sample"] for v in per_label.values()]))})
     return {"checkpoint": args.checkpoint, "preset": args.preset, "seconds": args.seconds, "seeds": args.seeds,
-            "prompts_per_label": args.prompts, "real_acceleration": real_acc, "rows": rows}
+            "prompts_per_label": args.prompts, "real_acceleration": real_acc, "rows": rows,
+            "kind_accuracy": kind_accuracy(pipe, args.data)}
 
 
 def main() -> None:

@@ -59,7 +59,9 @@ def control_section(d: dict) -> list[str]:
            "--png docs/results/control_quality.png` — `keyframes_only` is the first default (L-BFGS on the "
            "keyframe error alone), `no_route_legs` today's guidance without route legs, "
            "`default` today's (smooth correction, rigid bones near keys, despiking, polish; a path keyed every "
-           "other frame is filled in; a route walked by a borrowed walk keeps its legs). "
+           "other frame is filled in; a route walked by a borrowed walk keeps its legs; each step's correction "
+           "starts from the last one's), `cold_start` today's with every step's correction started from zero, "
+           "`default_cleanup` today's with the studio's foot cleanup on. "
            "A keyframe *spikes* when the controlled joint's second difference there exceeds max(3 cm, 1.5 × its "
            "95th percentile in real clips); *neighbour error* is the 95th percentile distance from the target one "
            "frame before / after a keyframe; *foot alt./s* how often the supporting foot changes sides (a real "
@@ -93,6 +95,12 @@ def retrieval_section(d: dict) -> list[str]:
                    f"{_f(r['acc_within_1.3x_share'], 2)} | {_f(r['skating'], 3)} | {_f(r['bone_cv'], 3)} | "
                    f"{_f(r['diversity_m'], 3)} | {_f(r['novelty_m'], 3)} | {_f(r['s_per_sample'], 2)} |")
     labels = list(d["rows"][0]["labels"])
+    if d.get("kind_accuracy"):
+        k = d["kind_accuracy"]
+        out += ["", f"Which clip a prompt starts from (`kind_accuracy`: every user prompt of every label, two picks "
+                f"each): a clip of the prompt's own label {_f(k['similarity_and_kind']['share'], 2)} of the time, "
+                f"ranking by caption similarity plus the bank's kind classifier (the default), "
+                f"{_f(k['similarity_only']['share'], 2)} by similarity alone (left / right and forward / back swapped)."]
     out += ["", "Probe pass rate per label:", "", *_header("start", *labels)]
     for r in d["rows"]:
         out.append(f"| {r['setting']} | " + " | ".join(_f(r["labels"][lab]["probe_pass"], 2) for lab in labels) + " |")

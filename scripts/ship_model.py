@@ -42,12 +42,13 @@ Files: `config.json`, `model.safetensors` (EMA weights, no pickles), `Mean.npy`/
 Folder: {folder_mb:.1f} MB.
 
 ## Training
-`bash scripts/train_default.sh` = `python -m omni train {flags}`: fine-tuned from the previous default
-({base_steps:,} steps, pooled text only) for **{steps:,} more steps** ({total_steps:,} in all) on the 2-core
-CPU, sharing it with other jobs. Levers (ours, beyond the official trainer): EMA of the weights (decay
-{ema_decay}), {hint_drop_pct:.0f} % of items without any control (text-only requests are in distribution),
-a velocity loss on the features (weight {vel_weight}), MDM's foot-contact loss (weight {foot_weight}; 0 = off), word tokens (initialised fresh, everything else from
-the previous default). Masked x0 MSE, AdamW lr {lr}, batch {batch_size}, grad clip {grad_clip}, text dropout
+`bash scripts/train_default.sh` = `python -m omni train {flags}`: fine-tuned from an earlier checkpoint of
+this lineage ({base_steps:,} steps; the script's header has the history) for **{steps:,} more steps**
+({total_steps:,} in all) on the 2-core CPU, sharing it with other jobs. Levers (ours, beyond the official
+trainer): EMA of the weights (decay {ema_decay}), {hint_drop_pct:.0f} % of items without any control
+(text-only requests are in distribution), a velocity loss on the features (weight {vel_weight}), MDM's
+foot-contact loss (weight {foot_weight}; 0 = off), kind balancing (repeat-factor threshold {balance_kinds};
+0 = off), word tokens, the input skip x0 = network + g(t) x_t ({input_skip}). Masked x0 MSE, AdamW lr {lr}, batch {batch_size}, grad clip {grad_clip}, text dropout
 0.1 per branch, multi-joint hints. Validation loss (x0 + velocity terms, EMA weights): {val_curve}.
 
 This is a short CPU run (the official model trains 400 k steps on a GPU). Expect prompt following
@@ -81,7 +82,7 @@ def main() -> None:
     config["meta"] = {**{k: v for k, v in config.get("meta", {}).items() if k != "init_from"},
                       "trained_steps": args.base_steps + fine, "fine_tuned_steps": fine,
                       "base_trained_steps": args.base_steps,
-                      "fine_tuned_from": f"the previous default model ({args.base_steps} steps)"}
+                      "fine_tuned_from": f"an earlier checkpoint of this lineage ({args.base_steps} steps)"}
     (tmp / "config.json").write_text(json.dumps(config, indent=2))
     training = ck.training or {}
     (tmp / "training.json").write_text(json.dumps(training, indent=2))
@@ -90,7 +91,10 @@ def main() -> None:
     tc = training.get("train_config", {})
     flags = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in tc.items()
                      if k in ("steps", "batch_size", "lr", "ema_decay", "hint_drop_prob", "vel_weight", "foot_weight", "text_tokens",
-                              "joint_sampling", "grad_clip", "warmup_steps"))
+                              "joint_sampling", "grad_clip", "warmup_steps", "balance_kinds"))
+    skip = ck.config.input_skip
+    if skip:
+        flags += " --input-skip on"
     hist = [h for h in training.get("history", []) if "val_loss" in h]
     val_curve = ", ".join(f"{h['val_loss']:.4f} @ {h['step']}" for h in hist[:: max(1, len(hist) // 6)]) or "–"
     mb = lambda p: p.stat().st_size / 2 ** 20  # noqa: E731
@@ -103,7 +107,8 @@ def main() -> None:
         flags=flags, base_steps=args.base_steps, steps=training.get("step", 0),
         total_steps=args.base_steps + training.get("step", 0), ema_decay=tc.get("ema_decay"),
         hint_drop_pct=100 * float(tc.get("hint_drop_prob", 0)), vel_weight=tc.get("vel_weight"),
-        foot_weight=tc.get("foot_weight", 0.0), lr=tc.get("lr"),
+        foot_weight=tc.get("foot_weight", 0.0), balance_kinds=tc.get("balance_kinds", 0.0),
+        input_skip="on" if skip else "off", lr=tc.get("lr"),
         batch_size=tc.get("batch_size"), grad_clip=tc.get("grad_clip"), val_curve=val_curve)
     (tmp / "MODEL_CARD.md").write_text(text)
     size = sum(mb(p) for p in tmp.iterdir())
