@@ -87,8 +87,8 @@ class GenerationResult:
     keyframe_errors[i] = ``[{"joint", "frame", "error_m", "axes"}]`` for sample i;
     metrics[i] = ``{"mean_error_m", "max_error_m", "foot_skating_ratio", "num_keyframes",
     "keyframe_spike_share", "max_keyframe_accel_m", "neighbor_error_m", "bone_length_cv",
-    "mean_acceleration"}`` (see :mod:`omni.eval.smoothness`; the keyframe ones are None without
-    keyframes).
+    "mean_acceleration", "glide_share"}`` (see :mod:`omni.eval.smoothness`, :mod:`omni.eval.realism`;
+    the keyframe ones are None without keyframes).
     """
     joints: np.ndarray
     features: np.ndarray
@@ -600,6 +600,7 @@ class OmniControlPipeline:
                         ) -> tuple[list[list[dict[str, Any]]], list[dict[str, Any]]]:
         """Per-keyframe errors (over the constrained axes) and per-sample summary metrics."""
         from omni.eval.metrics import foot_skating_ratio
+        from omni.eval.realism import glide_share
         from omni.eval.smoothness import bone_length_cv, keyframe_spike_metrics, mean_acceleration
 
         err = np.linalg.norm((joints - target[None]) * mask[None], axis=-1)   # (N, T, 22)
@@ -621,5 +622,7 @@ class OmniControlPipeline:
                             "keyframe_spike_share": spikes[i]["keyframe_spike_share"],
                             "max_keyframe_accel_m": spikes[i]["max_keyframe_accel_m"],
                             "neighbor_error_m": spikes[i]["neighbor_error_m"],
-                            "bone_length_cv": float(cv[i]), "mean_acceleration": float(accel[i])})
+                            "bone_length_cv": float(cv[i]), "mean_acceleration": float(accel[i]),
+                            # a slow glide the skating ratio (0.5 m/s threshold) does not see
+                            "glide_share": glide_share(joints[i])})
         return kf_errors, metrics

@@ -325,10 +325,11 @@ def test_metrics_overlay_shows_spike_and_neighbour_measures() -> None:
            "request": {"prompt": "<b>hi</b> | *x*", "length": 40, "seed": 0, "preset": "fast"},
            "metrics": [{"num_keyframes": 3, "mean_error_m": 0.0, "max_error_m": 0.0, "keyframe_spike_share": 2 / 3,
                         "max_keyframe_accel_m": 0.41, "neighbor_error_m": 0.25, "bone_length_cv": 0.05,
-                        "mean_acceleration": 30.0, "foot_skating_ratio": 0.2}]}
+                        "mean_acceleration": 30.0, "foot_skating_ratio": 0.2, "glide_share": 0.4}]}
     md = metrics_markdown(rec)
     for text in ("mean error (cm) | 0.0", "keyframes with a spike | 67 %", "error ±1 frame (cm) | 25.0",
-                 "max jump at a keyframe (cm/frame²) | 41.0", "bone-length variation | 5 %"):
+                 "max jump at a keyframe (cm/frame²) | 41.0", "bone-length variation | 5 %",
+                 "frames gliding (body moves, no foot still) | 40 %"):
         assert text in md, md
     assert "⚠ Variation 1" in md and "<b>" not in md and "\\|" in md
     rec["metrics"] = [{"num_keyframes": 0, "mean_error_m": None, "max_error_m": None, "foot_skating_ratio": 0.1}]

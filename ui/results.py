@@ -34,6 +34,7 @@ METRIC_COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("bone_length_cv", "bone-length variation", "pct"),
     ("mean_acceleration", "mean accel. (m/s²)", "f1"),
     ("foot_skating_ratio", "foot skating", "f3"),
+    ("glide_share", "frames gliding (body moves, no foot still)", "pct"),
 )
 
 
