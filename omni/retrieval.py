@@ -472,17 +472,19 @@ class RetrievalBank:
         """The ``k`` best (clip, mirror) pairs for a pooled text embedding ``[D]`` by caption
         relevance (:meth:`caption_scores`), best first. Among matches within ``margin`` of the
         best score, clips of at least ``min_length`` frames go first (a clip long enough needs no
-        time-stretching)."""
-        scores = self.caption_scores(text_emb)
-        best: dict[tuple[int, bool], Match] = {}
-        for i in np.argsort(-scores):
-            key = (int(self.caption_clip[i]), bool(self.caption_mirror[i]))
-            if key not in best:
-                best[key] = Match(key[0], key[1], float(scores[i]), self.captions[i], self.clip_length(key[0]),
-                                  self.clip_ids[key[0]])
-            if len(best) >= 4 * k:
-                break
-        ranked = list(best.values())
-        top = ranked[0].score if ranked else 0.0
-        first = [m for m in ranked if m.length >= min_length and m.score >= top - margin]
-        return (first + [m for m in ranked if m not in first])[:k]
+        time-stretching), and if none is, the longest (a 45-frame run stretched 2.7x rather than
+        a 27-frame one 4.5x)."""
+        score, caption = self.text_scores(text_emb)                     # (clips, 2) each
+        flat = score.reshape(-1)
+        order = np.argsort(-flat, kind="stable")
+        order = order[np.isfinite(flat[order])]
+        lengths = np.repeat(np.diff(self.offsets), 2)                      # per (clip, mirror) pair
+        # every pair within the margin competes on length, not only the first few by score:
+        # a prompt that is some short clips' exact caption ("a person walks forward.") would
+        # otherwise time-stretch a 47-frame walk 2.6x while long walks score 0.01 less (measured)
+        close = flat[order] >= (flat[order[0]] if len(order) else 0.0) - margin
+        # within the margin: long enough first, else the longest (the least stretched); then relevance
+        near = order[close][np.argsort(-np.minimum(lengths[order[close]], min_length), kind="stable")]
+        ranked = np.concatenate([near, order[~close]])[:k]
+        return [Match(int(o) // 2, bool(o % 2), float(flat[o]), self.captions[int(caption.flat[o])], int(lengths[o]),
+                      self.clip_ids[int(o) // 2]) for o in ranked]

@@ -32,6 +32,13 @@ def test_bank_returns_the_clip_of_its_own_caption(pipe_and_bank, tiny_data: Path
         assert best.caption == bank.captions[i] and best.score >= 1.0 - 1e-3   # similarity 1 + its kind's share
         assert bank.captions[i] in [c for c, k, m in zip(bank.captions, bank.caption_clip, bank.caption_mirror)
                                     if k == best.clip and m == best.mirror]
+    # every pair within the margin competes on length: long enough first, then by relevance
+    q = pipe.text_encoder.encode([bank.captions[0]])[0]
+    need = int(np.median([bank.clip_length(c) for c in range(len(bank))])) + 1
+    ranked = bank.query(q, k=2 * len(bank), min_length=need, margin=10.0)
+    long_enough = [m.length >= need for m in ranked]
+    assert any(long_enough) and long_enough == sorted(long_enough, reverse=True) and len(ranked) == 2 * len(bank)
+    assert bank.query(q, k=3, margin=0.0)[0].score == max(m.score for m in ranked)
     # clips come back as the real joints (float16 offsets from the pelvis: sub-millimetre)
     real = np.load(tiny_data / "new_joints" / f"{bank.clip_ids[0]}.npy")
     assert np.abs(bank.joints(0) - real).max() < 1e-3
@@ -59,7 +66,7 @@ def test_the_kind_classifier_keeps_the_sides_apart(pipe_and_bank, tmp_path: Path
     assert sided, "the tiny dataset has a clip whose mirror is another kind (a side)"
     from omni.data.captions import mirrored_content
     c = sided[0]
-    assert bank.kind_of(c, True).split(":", 1)[1] == mirrored_content(bank.kind_of(c, False).split(":", 1)[1])
+    assert bank.kind_of(c, True) == mirrored_content(bank.kind_of(c, False))
     # relevance = similarity + KIND_WEIGHT x the kind's probability
     q = emb[0]
     cos = (torch.nn.functional.normalize(bank.caption_emb, dim=-1) @ torch.nn.functional.normalize(q, dim=0)).numpy()

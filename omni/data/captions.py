@@ -363,14 +363,32 @@ def mirrored_content(content: str) -> str:
     return swap_sides(_content_key(content).replace("-", " ")).replace(" ", "-")
 
 
+# CMU descriptions are free text ("walk on uneven terrain", "run/jog"): the action word decides.
+CMU_ACTION_WORDS: tuple[tuple[str, str], ...] = (("jump", "jump"), ("run", "run"), ("jog", "run"),
+                                                 ("walk", "walk"), ("stride", "walk"))
+
+
+def cmu_action(description: str) -> str | None:
+    """The action of a CMU description: 'jump' for anything with 'jump', 'run' for 'run' or
+    'jog', 'walk' for 'walk' or 'stride' (first match in that order); None otherwise."""
+    text = str(description).strip().lower()
+    return next((label for word, label in CMU_ACTION_WORDS if word in text), None)
+
+
 def motion_kind(entry: dict, mirrored: bool) -> str | None:
-    """The kind of motion of one clip from its ``meta.json`` entry: ``"dataset:content"``, sides
-    swapped for a mirrored clip ('wave-left-hand' -> 'wave-right-hand'); None without a content."""
-    content = str(entry.get("content") or "").strip()
+    """The kind of motion of one clip from its ``meta.json`` entry: its content label, sides
+    swapped for a mirrored clip ('wave-left-hand' -> 'wave-right-hand'); None without a content.
+    The dataset is not part of it: a CMU walk and a Bandai walk are both walks (with it, a prompt
+    worded like the CMU captions only ever retrieved CMU's short walks); a CMU description is
+    reduced to its action (:func:`cmu_action`: "run/jog" is a run, not a kind of its own)."""
+    content = str(entry.get("content") or "").strip().lower()
+    if entry.get("dataset") == "cmu":
+        content = cmu_action(content) or content
+    content = content.replace(" ", "-").replace("_", "-")
     if not content:
         return None
-    return f"{entry.get('dataset', '?')}:{mirrored_content(content) if mirrored else content}"
+    return mirrored_content(content) if mirrored else content
 
 
 __all__: Sequence[str] = ("captions_for", "pos_tokens", "humanml_text_line", "swap_sides", "infer_dataset",
-                          "mirrored_content", "motion_kind", "all_labels", "CONTENT_PHRASES", "STYLE_PHRASES", "STYLES")
+                          "mirrored_content", "motion_kind", "cmu_action", "CMU_ACTION_WORDS", "all_labels", "CONTENT_PHRASES", "STYLE_PHRASES", "STYLES")

@@ -80,14 +80,11 @@ def action_label(dataset: str, content: str, mirrored: bool = False) -> str | No
     or 'stride' ``walk``. Bandai labels map through ``_BANDAI_LABELS`` after a left/right swap
     for mirrored clips.
     """
-    from omni.data.captions import mirrored_content
+    from omni.data.captions import cmu_action, mirrored_content
 
     text = str(content).strip().lower()
     if dataset == "cmu":
-        for word, label in (("jump", "jump"), ("run", "run"), ("jog", "run"), ("walk", "walk"), ("stride", "walk")):
-            if word in text:
-                return label
-        return None
+        return cmu_action(text)
     key = text.replace("_", "-").replace(" ", "-")
     if mirrored:
         key = mirrored_content(key)
