@@ -332,6 +332,11 @@ def test_metrics_overlay_shows_spike_and_neighbour_measures() -> None:
                  "frames gliding (body moves, no foot still) | 40 %"):
         assert text in md, md
     assert "⚠ Variation 1" in md and "<b>" not in md and "\\|" in md
+    assert "started from a real clip" not in md                    # no retrieval start recorded
+    rec["settings"] = {"init": "retrieval", "init_strength": 0.5,
+                       "retrieved": [{"caption": "a person kicks high.", "kind": "kick", "mirrored": True}]}
+    assert ("Variation 1 started from a real clip (kick, mirrored): “a person kicks high.”, noised to 50 % "
+            "of the steps") in metrics_markdown(rec)
     rec["metrics"] = [{"num_keyframes": 0, "mean_error_m": None, "max_error_m": None, "foot_skating_ratio": 0.1}]
     assert "spike" not in metrics_markdown(rec)          # an engine without the measures: no empty columns
 

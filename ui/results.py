@@ -128,6 +128,12 @@ def metrics_markdown(rec: dict[str, Any]) -> str:
     prompt = _md(req["prompt"]) or "(no text)"
     lines = [f"**Run {rec['run_id'][-8:]}** · “{prompt}” · {req['length'] / FPS:g} s · seed {req['seed']} · "
              f"preset `{req['preset']}` · {rec['seconds']:.1f} s"]
+    settings = rec.get("settings") or {}
+    for i, used in enumerate(settings.get("retrieved") or [] if settings.get("init") == "retrieval" else []):
+        kind = f"{_md(str(used['kind']))}, " if used.get("kind") else ""
+        how = "laid onto the route" if used.get("walked") else ("mirrored" if used.get("mirrored") else "as recorded")
+        lines.append(f"\nVariation {i + 1} started from a real clip ({kind}{how}): “{_md(str(used.get('caption', '')))}”, "
+                     f"noised to {100 * float(settings.get('init_strength', 0)):.0f} % of the steps and made new by the model.")
     metrics = rec["metrics"]
     columns = [c for c in METRIC_COLUMNS if any(c[0] in m for m in metrics)]
     lines += ["", "| measure | " + " | ".join(f"var. {i + 1}" for i in range(len(metrics))) + " |",
