@@ -11,7 +11,7 @@ import torch
 from omni.eval.metrics import foot_skating_ratio
 from omni.eval.smoothness import (bone_length_cv, keyframe_spike_metrics, mean_acceleration, second_difference,
                                   spike_thresholds)
-from omni.motion.foot_cleanup import clean_feet, detect_contacts, two_bone_ik
+from omni.motion.foot_cleanup import FootCleanupConfig, clean_feet, detect_contacts, two_bone_ik
 from omni.motion.representation import TARGET_BONE_LENGTHS
 
 torch.set_num_threads(1)
@@ -78,6 +78,21 @@ def test_foot_cleanup_locks_a_sliding_foot_and_keeps_controls(reference_dir: Pat
     thigh = np.linalg.norm(cleaned[:, 4] - cleaned[:, 1], axis=-1)
     moved = np.abs(cleaned[:, 10] - sliding[:, 10]).sum(-1) > 1e-4
     assert moved.any() and np.allclose(thigh[moved], TARGET_BONE_LENGTHS[4], atol=2e-3)
+    shin = np.linalg.norm(cleaned[:, 7] - cleaned[:, 4], axis=-1)
+    assert np.allclose(shin[moved], TARGET_BONE_LENGTHS[7], atol=2e-3)
+    # a lock the hip cannot reach (the body walks 1 m away from a planted foot) gives way instead
+    # of stretching the leg: thigh and shin keep the skeleton's lengths on every frame
+    far = real.copy()
+    far[:, [10, 7], 1] = np.minimum(far[:, [10, 7], 1], [0.02, 0.08])
+    far[50:, :, 2] += np.linspace(0.0, 1.0, 70)[:, None]           # the body moves on ...
+    far[50:, [7, 10]] = far[50, [7, 10]]                            # ... the left foot stays behind
+    stretched, _ = clean_feet(far, config=FootCleanupConfig(anchor_root=False))
+    hip_to_ankle = np.linalg.norm(stretched[50:, 7] - stretched[50:, 1], axis=-1)
+    assert hip_to_ankle.max() <= TARGET_BONE_LENGTHS[4] + TARGET_BONE_LENGTHS[7] + 1e-4
+    moved = np.abs(stretched[:, 7] - far[:, 7]).sum(-1) > 1e-4
+    for j, p in ((4, 1), (7, 4)):
+        bone = np.linalg.norm(stretched[:, j] - stretched[:, p], axis=-1)
+        assert moved.any() and np.allclose(bone[moved], TARGET_BONE_LENGTHS[j], atol=2e-3), (j, bone[moved].min(), bone[moved].max())
     # a controlled left foot stays exactly where it was
     mask = np.zeros(sliding.shape, dtype=bool)
     mask[45:55, 10] = True
@@ -93,7 +108,7 @@ def test_foot_cleanup_stops_a_glide_and_keeps_a_real_walk(reference_dir: Path, r
     """Root over the feet: a standing pose gliding 1 cm a frame (0.2 m/s) with both feet on the
     floor stands after the cleanup; a real walk keeps its travel; with a control nothing but the
     legs moves (the glide stays, the controlled joint stays on its target)."""
-    from omni.motion.foot_cleanup import FootCleanupConfig, anchor_root
+    from omni.motion.foot_cleanup import anchor_root
 
     real = _walk(reference_dir)[:120]
     stand = int(np.argmin(real[:, [10, 11], 1].max(-1)))            # both toes nearest the floor

@@ -32,6 +32,7 @@ from omni.motion import skeleton as sk
 # (hip, knee, ankle, toe) per leg; the contact channels of its ankle and toe.
 LEGS = {"left": (1, 4, 7, 10), "right": (2, 5, 8, 11)}
 CONTACT_CHANNELS = {"left": (259, 260), "right": (261, 262)}
+REACH_SHARE = 0.995   # a locked ankle stays within this share of thigh + shin from the hip
 
 
 @dataclass(frozen=True)
@@ -190,11 +191,20 @@ def clean_feet(joints: np.ndarray, features: np.ndarray | None = None, control_m
         if control_mask is not None:  # never move a leg the user pinned, fade out before it
             pinned = control_mask[:, [knee, ankle, toe]].any((-1, -2))
             w = w * (1.0 - _ramp_weights(pinned, config.blend_frames))
+        thigh, shin = TARGET_BONE_LENGTHS[knee], TARGET_BONE_LENGTHS[ankle]
         offset = w[:, None] * (target - joints[:, toe])
+        # A lock the hip cannot reach gives way: the ankle comes back onto the leg's reach (the
+        # foot slides a little) instead of the shin stretching (measured: locks beyond reach
+        # left a bone CV of 2-3 % on controlled samples whose bones were rigid, 0.1-0.4 %).
+        reach = joints[:, ankle] + offset - joints[:, hip]
+        dist = np.linalg.norm(reach, axis=-1, keepdims=True)
+        limit = REACH_SHARE * (thigh + shin)
+        offset = offset + np.where((dist > limit) & (w[:, None] > 0), reach * (limit / np.maximum(dist, 1e-9) - 1.0), 0.0)
         new_ankle = joints[:, ankle] + offset
         out[:, toe] = joints[:, toe] + offset
         out[:, ankle] = new_ankle
-        new_knee = two_bone_ik(joints[:, hip], joints[:, knee], new_ankle,
-                               TARGET_BONE_LENGTHS[knee], TARGET_BONE_LENGTHS[ankle])
-        out[:, knee] = joints[:, knee] + w[:, None] * (new_knee - joints[:, knee])
+        new_knee = two_bone_ik(joints[:, hip], joints[:, knee], new_ankle, thigh, shin)
+        # the IK knee wherever the foot moved (the blend is already in the ankle's offset; blending
+        # the knee again would bend the bones), the model's knee elsewhere
+        out[:, knee] = np.where(w[:, None] > 0, new_knee, joints[:, knee])
     return out.astype(np.float32), contacts
