@@ -74,6 +74,10 @@ def test_foot_cleanup_locks_a_sliding_foot_and_keeps_controls(reference_dir: Pat
     cleaned, contacts = clean_feet(sliding)
     after = foot_skating_ratio(cleaned[None])[0]
     assert contacts["left"].any() and after < before
+    # no jump where the slide begins: the toe stays pinned where it touched down (pinned to the
+    # segment's median instead, it jumped ~35 cm); later, out of the hip's reach, it is dragged
+    step = np.linalg.norm(np.diff(cleaned[:, 10], axis=0), axis=-1)
+    assert step[30:70].max() < 0.01, step[30:70].max()
     # thigh and shin keep the skeleton's lengths where the leg was moved
     thigh = np.linalg.norm(cleaned[:, 4] - cleaned[:, 1], axis=-1)
     moved = np.abs(cleaned[:, 10] - sliding[:, 10]).sum(-1) > 1e-4

@@ -7,13 +7,14 @@
    than ``min_frames`` dropped.
 2. *Root over the feet* (``anchor_root``, only for a motion without any control): a planted
    foot does not move, so the body does — every frame's horizontal travel is corrected by the
-   mean slide of the feet planted on both that frame and the one before (lightly smoothed, so
+   slide of a foot planted on both that frame and the one before (lightly smoothed, so
    a change of stance does not jerk the root). A "kick" the network renders as a standing pose
    drifting forward at the data's mean root speed (0.55 m/s) then stands; a walk walks over
-   its stance feet. With a control it is off: shifting the body would move a controlled joint.
-3. *Lock*: during a contact segment the toe joint is pinned to one point (the segment's
-   median x/z, its median height clamped to the floor), blended in and out over
-   ``blend_frames`` so nothing jumps.
+   its stance feet; with both feet planted the body follows the one that slides least. With a
+   control it is off: shifting the body would move a controlled joint.
+3. *Lock*: during a contact segment the toe joint is pinned where it touched down (its height
+   clamped to the floor), the pinning offset faded in and out over ``blend_frames`` beside the
+   segment so nothing jumps.
 4. *Leg IK*: the ankle and toe move by the same offset and the knee is re-solved analytically
    (two-bone IK with the original knee as the pole), so thigh and shin keep their lengths.
    The hips never move in this step, so nothing above the legs changes.
@@ -102,20 +103,25 @@ def detect_contacts(joints: np.ndarray, features: np.ndarray | None = None,
 
 
 def anchor_root(joints: np.ndarray, contacts: dict[str, np.ndarray], smooth_frames: float = 1.0) -> np.ndarray:
-    """``joints (T, 22, 3)`` shifted horizontally, frame by frame, so that the feet planted on a
-    frame and the one before (``contacts`` per side, (T,) bool) do not slide: each frame's step
-    is minus their mean toe travel, smoothed by a Gaussian of ``smooth_frames`` (0: none), then
-    accumulated. Heights never change."""
+    """``joints (T, 22, 3)`` shifted horizontally, frame by frame, so that a foot planted on a
+    frame and the one before (``contacts`` per side, (T,) bool) does not slide: each frame's step
+    is minus the toe travel of the planted foot that slides least, smoothed by a Gaussian of
+    ``smooth_frames`` (0: none), then accumulated. Heights never change."""
     t = joints.shape[0]
-    step = np.zeros((t, 2))
-    count = np.zeros(t)
+    slides = []                                              # per side: (T, 2) travel, inf if not planted
     for side, (_, _, _, toe) in LEGS.items():
         both = np.r_[False, contacts[side][1:] & contacts[side][:-1]]
         travel = np.zeros((t, 2))
         travel[1:] = joints[1:, toe][:, [0, 2]] - joints[:-1, toe][:, [0, 2]]
-        step -= np.where(both[:, None], travel, 0.0)
-        count += both
-    step = step / np.maximum(count, 1)[:, None]
+        slides.append(np.where(both[:, None], travel, np.inf))
+    slides = np.stack(slides)                                # (2, T, 2)
+    # the body follows the planted foot that slides least: a glide moves both feet with the body,
+    # a skating foot beside a standing one is the foot's fault, not the body's (following the
+    # mean of the two left a 19 cm lock jump, measured)
+    size = np.linalg.norm(np.where(np.isfinite(slides), slides, 0.0), axis=-1) + np.where(np.isfinite(slides[..., 0]), 0.0, np.inf)
+    least = np.argmin(size, axis=0)                          # (T,)
+    chosen = slides[least, np.arange(t)]
+    step = -np.where(np.isfinite(chosen), chosen, 0.0)
     if smooth_frames > 0 and t > 1:
         radius = int(np.ceil(3 * smooth_frames))
         kernel = np.exp(-0.5 * (np.arange(-radius, radius + 1) / smooth_frames) ** 2)
@@ -182,29 +188,38 @@ def clean_feet(joints: np.ndarray, features: np.ndarray | None = None, control_m
         flags = contacts[side]
         if not flags.any():
             continue
-        target = joints[:, toe].copy()
+        # The toe is pinned where it touched down, and the pinning offset fades in / out over
+        # blend_frames beside the segment, so the toe's path stays continuous. (Pinning to the
+        # segment's median with the offset zero outside it jumped at every segment's ends: a
+        # skating stance foot's 22 cm in one frame, measured.)
+        offset = np.zeros((joints.shape[0], 3))
         for a, b in _segments(flags):
-            lock = np.median(joints[a:b, toe], axis=0)
+            lock = joints[a, toe].copy()
             lock[1] = max(lock[1], 0.0)
-            target[a:b] = lock
-        w = _ramp_weights(flags, config.blend_frames)
+            offset[a:b] = lock - joints[a:b, toe]
+            for k in range(1, config.blend_frames + 1):
+                fade = 1.0 - k / (config.blend_frames + 1.0)
+                if a - k >= 0 and not flags[a - k]:
+                    offset[a - k] += fade * offset[a]
+                if b - 1 + k < len(flags) and not flags[b - 1 + k]:
+                    offset[b - 1 + k] += fade * offset[b - 1]
         if control_mask is not None:  # never move a leg the user pinned, fade out before it
             pinned = control_mask[:, [knee, ankle, toe]].any((-1, -2))
-            w = w * (1.0 - _ramp_weights(pinned, config.blend_frames))
+            offset *= (1.0 - _ramp_weights(pinned, config.blend_frames))[:, None]
+        moved = np.abs(offset).sum(-1) > 0
         thigh, shin = TARGET_BONE_LENGTHS[knee], TARGET_BONE_LENGTHS[ankle]
-        offset = w[:, None] * (target - joints[:, toe])
         # A lock the hip cannot reach gives way: the ankle comes back onto the leg's reach (the
         # foot slides a little) instead of the shin stretching (measured: locks beyond reach
         # left a bone CV of 2-3 % on controlled samples whose bones were rigid, 0.1-0.4 %).
         reach = joints[:, ankle] + offset - joints[:, hip]
         dist = np.linalg.norm(reach, axis=-1, keepdims=True)
         limit = REACH_SHARE * (thigh + shin)
-        offset = offset + np.where((dist > limit) & (w[:, None] > 0), reach * (limit / np.maximum(dist, 1e-9) - 1.0), 0.0)
+        offset = offset + np.where((dist > limit) & moved[:, None], reach * (limit / np.maximum(dist, 1e-9) - 1.0), 0.0)
         new_ankle = joints[:, ankle] + offset
         out[:, toe] = joints[:, toe] + offset
         out[:, ankle] = new_ankle
         new_knee = two_bone_ik(joints[:, hip], joints[:, knee], new_ankle, thigh, shin)
         # the IK knee wherever the foot moved (the blend is already in the ankle's offset; blending
         # the knee again would bend the bones), the model's knee elsewhere
-        out[:, knee] = np.where(w[:, None] > 0, new_knee, joints[:, knee])
+        out[:, knee] = np.where(moved[:, None], new_knee, joints[:, knee])
     return out.astype(np.float32), contacts
