@@ -116,9 +116,9 @@ def anchor_root(joints: np.ndarray, contacts: dict[str, np.ndarray], smooth_fram
         slides.append(np.where(both[:, None], travel, np.inf))
     slides = np.stack(slides)                                # (2, T, 2)
     # the body follows the planted foot that slides least: a glide moves both feet with the body,
-    # a skating foot beside a standing one is the foot's fault, not the body's (following the
-    # mean of the two left a 19 cm lock jump, measured)
-    size = np.linalg.norm(np.where(np.isfinite(slides), slides, 0.0), axis=-1) + np.where(np.isfinite(slides[..., 0]), 0.0, np.inf)
+    # a skating foot beside a standing one is the foot's fault, not the body's (the lock fixes it)
+    planted = np.isfinite(slides[..., 0])                    # (2, T)
+    size = np.where(planted, np.linalg.norm(np.where(planted[..., None], slides, 0.0), axis=-1), np.inf)
     least = np.argmin(size, axis=0)                          # (T,)
     chosen = slides[least, np.arange(t)]
     step = -np.where(np.isfinite(chosen), chosen, 0.0)
