@@ -41,12 +41,13 @@ def test_default_model_generates_a_short_motion_that_meets_its_keyframes(pipe):
 
 
 # The shipped model from hand-written user prompts (not caption templates): each shows the asked
-# action by its kinematic probe (omni/eval/probes.py). Fixed seed, `fast` preset, CPU.
-# "a person jumps in place" is not here: the model does not jump yet (feet leave the floor for
-# 3 % of the frames, the probe wants 15 %; only 4 CMU jump clips exist in our data) — a known miss
-# of issue 8, measured per label in docs/RESULTS.md.
+# action by its kinematic probe (omni/eval/probes.py). Fixed seed, `fast` preset, CPU. Kicks are
+# not here: the model does not kick yet (4 kick clips in our data) — a known miss of issue 8,
+# measured per label in docs/RESULTS.md.
 PROBED = [("walk", "a man is walking at a normal pace"), ("run", "someone jogs quickly"),
-          ("wave_right", "a man is waving his right hand"), ("raise_both", "someone throws both arms up in the air")]
+          ("wave_right", "a man is waving his right hand"), ("raise_both", "someone throws both arms up in the air"),
+          ("jump", "a person jumps in place"), ("walk_back", "a person backs up slowly"),
+          ("bow", "a person bows down in respect")]
 
 
 @pytest.mark.parametrize("label,prompt", PROBED, ids=[p[0] for p in PROBED])
