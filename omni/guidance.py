@@ -308,7 +308,10 @@ def make_guidance(rule: str = "lbfgs", **settings: Any) -> RuleGuidance:
 # but skate more, the README kick skates less).
 # warm_start measured (benchmarks/control_quality.py --settings cold_start,warm_start, 2 seeds):
 # keyframe error pelvis circle 1.42 -> 0.85 cm, lift box 0.21 -> 0.05, in-between 0.83 -> 0.58, no spikes.
-SPIKE_FREE = {"smooth_frames": 8.0, "bone_weight": 1.0, "despike_frames": 1.5, "polish_iters": 60, "fill_gaps": 1,
+# polish_iters 60 -> 150 (the v3 model; the polish had not converged where a key needs the body
+# re-posed to reach it with rigid bones): the 30 s timeline's wave key (wrist at 1.6 m) 3.4 -> 1.6 cm,
+# the bench_sampling walk 0.79 -> 0.69 cm and bone CV 0.85 -> 0.66 %, about the same time.
+SPIKE_FREE = {"smooth_frames": 8.0, "bone_weight": 1.0, "despike_frames": 1.5, "polish_iters": 150, "fill_gaps": 1,
               "warm_start": True}
 GUIDANCE_PRESETS: dict[str, RuleGuidance] = {
     # The official inference exactly (use with T = 1000 DDPM steps): K_e 10, K_l 500, T_s 10,

@@ -48,15 +48,13 @@ SIT_LEAN_DEG: float = 10.0         # trunk lean of the seated pose
 SIT_DESCENT_LEAN_DEG: float = 40.0  # extra forward lean midway down (stand-to-sit trunk flexion)
 SIT_DESCENT_SECONDS: float = 1.2   # stand-to-sit of healthy adults: ~1-1.5 s
 SIT_STAND_FORWARD: float = 0.25    # the standing pelvis before the descent, forward of the seat centre
-# Where the descent starts, the pelvis height of the walk arriving there: the shipped model walks to
-# the chair at 0.89-0.93 m (median over the approach, frames 40-84: chair preset seeds 10-12 and
-# scene-card sits seeds 0-2; real clips stand at 0.95-0.96 m with straight legs). Keyed at the
-# straight-legged 0.95 m, the pelvis rose 5 cm in two frames before going down (+0.3-0.6 m/s,
-# 5-8 m/s²: the pop where the sit began); from the walk's height the ease goes only down, the knees
-# a little bent over the planted feet, as a person about to sit. A person already standing still
-# (0.945 m: a timeline whose previous segment stops at the chair) then starts down a little early
-# (pelvis acceleration ~2 -> ~3 m/s²); 0.925 m would cost the walk 2.4-5.7 m/s² (chair preset).
-SIT_START_PELVIS_HEIGHT: float = 0.90
+# Where the descent starts, the pelvis height of the walk arriving there. The model before v3 walked
+# to the chair at 0.89-0.93 m (keyed at 0.95 m its pelvis rose 5 cm in two frames before going
+# down: the pop where the sit began), so this was 0.90; the v3 model walks there at 0.95 m, as the
+# real clips do (chair preset seed 10: 0.946-0.949 m over frames 78-84), and from 0.90 its pelvis
+# dropped 3.3 cm in two frames (vertical acceleration 4.8 m/s², 5.9x the walk's 95th percentile);
+# from 0.95 the ease goes only down (1.7 m/s² at most, tests/test_scene.py).
+SIT_START_PELVIS_HEIGHT: float = 0.95
 STAND_FOOT_OFFSET: float = 0.02
 TOUCH_OFFSET: float = 0.04
 CONTACT_TYPES: tuple[str, ...] = ("sit", "stand", "touch")
