@@ -614,10 +614,10 @@ class SpatialGuidance:
                 continue
             planted = (self.planted_feet(reference[b:b + 1], mask[b:b + 1])
                        if reference is not None and bool(reference_samples[b]) else None)
-            warm = self._warm.get(b) if getattr(self.config, "warm_start", False) else None
+            warm = self.config.warm_start
             out, n, e0, e1, z = self._lbfgs_one(mu[b:b + 1], k, target[b:b + 1], mask[b:b + 1], frame_keep,
-                                                planted, warm)
-            if getattr(self.config, "warm_start", False):
+                                                planted, self._warm.get(b) if warm else None)
+            if warm:
                 self._warm[b] = z
             outs.append(out)
             evals, before, after = evals + n, before + [e0], after + [e1]

@@ -412,7 +412,8 @@ class CMDM(nn.Module):
         c = self.c_sequence_pos_encoder(torch.cat([emb_c.unsqueeze(1), xc], 1))
 
         # Main branch; the two stacks run interleaved so no layer outputs are stored.
-        emb = self.embed_timestep(t) + self.embed_text(pooled * keep.unsqueeze(-1).to(dtype))
+        t_emb = self.embed_timestep(t)
+        emb = t_emb + self.embed_text(pooled * keep.unsqueeze(-1).to(dtype))
         s = self.sequence_pos_encoder(torch.cat([emb.unsqueeze(1), self.input_process(x_t)], 1))
 
         if tokens is not None:  # word tokens go after the condition token; frames keep their pe
@@ -431,7 +432,7 @@ class CMDM(nn.Module):
             s = layer(s, s_mask) + zero_conv(c)
         out = self.output_process(s[:, s.shape[1] - n:])
         if cfg.input_skip:
-            out = out + self.skip_gate(self.embed_timestep(t)).unsqueeze(1) * x_t
+            out = out + self.skip_gate(t_emb).unsqueeze(1) * x_t
         return out
 
     def _check_inputs(self, x_t: Tensor, t: Tensor, text_emb: Tensor | None, hint: Tensor | None,

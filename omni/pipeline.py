@@ -62,6 +62,8 @@ __all__ = ["OmniControlPipeline", "GenerationResult", "GenerationCancelled", "PR
 PRESETS: dict[str, SamplingConfig] = SAMPLING_PRESETS
 MAX_SAMPLES = 64
 RETRIEVAL_MARGIN = 0.05      # clips within this caption similarity of the best are equally good starts
+
+
 def _walked(known: tuple[torch.Tensor, torch.Tensor] | None) -> tuple[torch.Tensor, torch.Tensor] | None:
     """Guidance's foot contacts for the walked samples of ``sample(known=…)``: their walk's own."""
     return None if known is None else (known[0], known[1].flatten(1).any(1))

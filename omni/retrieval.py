@@ -80,6 +80,12 @@ def fit_kind_classifier(emb: torch.Tensor, kinds: np.ndarray, num_kinds: int
     return weight.detach(), bias.detach()
 
 
+def caption_kind(pair_kind: np.ndarray, caption_clip: np.ndarray, caption_mirror: np.ndarray) -> np.ndarray:
+    """``(captions,)`` the kind index of each caption's (clip, mirrored) pair (``pair_kind``
+    ``(clips, 2)``, -1 unknown)."""
+    return pair_kind[caption_clip, np.asarray(caption_mirror).astype(np.int64)]
+
+
 @dataclass
 class Match:
     """One retrieved clip: bank clip index, mirrored or not, caption relevance
@@ -151,6 +157,9 @@ class RetrievalBank:
         self.kinds, self.pair_kind = (list(kinds), np.asarray(pair_kind, dtype=np.int64)) if all(given) else (None, None)
         self.kind_weight = kind_weight.float() if all(given) else None
         self.kind_bias = kind_bias.float() if all(given) else None
+        # (captions,) each caption's clip's kind index (-1 unknown): read by every query
+        self.caption_kind = (caption_kind(self.pair_kind, caption_clip, caption_mirror)
+                             if self.kinds is not None else None)
 
     # ------------------------------------------------------------------ build / io
     @classmethod
@@ -217,7 +226,7 @@ class RetrievalBank:
         index = {k: i for i, k in enumerate(kinds)}
         pair_kind = np.array([[index.get(k, -1) if k is not None else -1 for k in pair] for pair in names],
                              dtype=np.int64)
-        of_caption = pair_kind[cap_clip, cap_mirror.astype(np.int64)]
+        of_caption = caption_kind(pair_kind, cap_clip, cap_mirror)
         known = of_caption >= 0
         weight, bias = fit_kind_classifier(emb[torch.from_numpy(known)], of_caption[known], len(kinds))
         return kinds, pair_kind, weight, bias
@@ -313,7 +322,7 @@ class RetrievalBank:
         scores = (self.caption_emb @ self._unit_query(text_emb)).numpy().astype(np.float64)
         probs = self.kind_probs(text_emb)
         if probs is not None:
-            kind = self.pair_kind[self.caption_clip, self.caption_mirror.astype(np.int64)]
+            kind = self.caption_kind
             scores = scores + KIND_WEIGHT * np.where(kind >= 0, probs[np.maximum(kind, 0)], 0.0)
         return scores
 

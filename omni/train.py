@@ -304,6 +304,8 @@ class Trainer:
                                       seed=cfg.seed, feature_norm=self.feature_norm, hint_norm=self.hint_norm,
                                       hint_drop_prob=cfg.hint_drop_prob)
                         if val_split else None)
+        # kind balancing's repeat factors: a property of the split, read once (meta.json), not every epoch
+        self.repeats = self.train_set.kind_repeats(cfg.balance_kinds) if cfg.balance_kinds > 0 else None
         if self.feature_norm is None:  # a fresh model uses the dataset's statistics
             self.feature_norm, self.hint_norm = self.train_set.feature_norm, self.train_set.hint_norm
         encoder = shared_text_encoder(text_name)  # one load per process (MiniLM takes seconds)
@@ -403,9 +405,8 @@ class Trainer:
         from omni.data.loader import BucketBatchSampler
 
         self.train_set.set_epoch(epoch)
-        repeats = self.train_set.kind_repeats(self.cfg.balance_kinds) if self.cfg.balance_kinds > 0 else None
         sampler = BucketBatchSampler(self.train_set.lengths, self.cfg.batch_size, shuffle=True, drop_last=True,
-                                     seed=self.cfg.seed * 1000 + epoch, repeats=repeats)
+                                     seed=self.cfg.seed * 1000 + epoch, repeats=self.repeats)
         # DistributedSampler-like: every rank sees the same bucketed order and takes its share
         # (whole batches, so all ranks step the same number of times per epoch).
         batches = list(sampler)

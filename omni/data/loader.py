@@ -235,7 +235,7 @@ class MotionDataset(Dataset):
         for e in self.entries:
             info = meta.get(e.motion_id, {})
             kinds.append(motion_kind(info, bool(info.get("mirrored"))) or e.motion_id)
-        names, index, counts = np.unique(kinds, return_inverse=True, return_counts=True)
+        _, index, counts = np.unique(kinds, return_inverse=True, return_counts=True)
         share = counts[index] / len(kinds)
         return np.maximum(1.0, np.sqrt(float(threshold) / share))
 
