@@ -22,7 +22,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from omni.eval.realism import contact_alternations_per_s  # noqa: E402
+from omni.eval.realism import contact_alternations_per_s, realism_metrics  # noqa: E402
 from omni.eval.smoothness import keyframe_spike_metrics  # noqa: E402
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -33,6 +33,7 @@ SCENARIOS = {
     "inbetween": None,
     "pelvis_circle": None,
     "wave_right_hand": None,
+    "high_kick": None,
 }
 SETTINGS: dict[str, dict] = {
     # The previous default: from noise, L-BFGS on the keyframe error alone, no polish.
@@ -61,6 +62,8 @@ SETTINGS: dict[str, dict] = {
     # Each step's guidance starts from the previous step's correction (warm_start) or from zero.
     "warm_start": {"preset": "default", "guidance_warm_start": True},
     "cold_start": {"preset": "default", "guidance_warm_start": False},
+    # The correction's root-height share at 1 (plain L-BFGS) instead of the default's 0.3.
+    "root_height_plain": {"preset": "default", "guidance_root_height_scale": 1.0},
     # What the studio shows (its foot-cleanup toggle is on by default).
     "default_cleanup": {"preset": "default", "foot_cleanup": True},
 }
@@ -105,6 +108,10 @@ def run(checkpoint: str, settings: list[str], scenarios: list[str], seeds: int) 
                 "foot_skating_ratio": float(np.mean([x["foot_skating_ratio"] for x in m])),
                 # a gait: how often the supporting foot changes sides (a real walk ~2 / s; a glide 0)
                 "contact_alternations_per_s": float(np.mean([contact_alternations_per_s(j) for j in res.joints])),
+                # the body lifted off its feet: the pelvis' highest point above its median height, and
+                # the share of frames whose lowest foot joint is more than 5 cm above the floor
+                "pelvis_rise_m": float(np.mean([j[:, 0, 1].max() - np.median(j[:, 0, 1]) for j in res.joints])),
+                "float_share": float(np.mean([realism_metrics(j)["float_share"] for j in res.joints])),
             })
             trajectories[(sc, name)] = (res.joints[0], res.target, res.target_mask)
             print(json.dumps(rows[-1]), flush=True)

@@ -67,6 +67,7 @@ __all__ = ["RuleGuidance", "OfficialGuidance", "PaperRuleGuidance", "AdamGuidanc
 RULES = ("official", "paper", "adam", "normalized", "lbfgs")
 LBFGS_CHUNK = 10  # L-BFGS iterations between tolerance checks
 GUIDED_FEATURES = 67  # features_to_joints reads only dims 0..66 (root + ric)
+ROOT_HEIGHT_FEATURE = 3  # HumanML3D: root angular velocity, x-z velocity, then the root height
 _CHILDREN = list(range(1, len(PARENTS)))
 _PARENTS = [PARENTS[j] for j in _CHILDREN]
 _CONTACT_JOINTS = [*FOOT_LEFT, *FOOT_RIGHT]   # the joints of the four foot-contact features, in order
@@ -258,7 +259,14 @@ class LbfgsGuidance(RuleGuidance):
     from zero. The network re-predicts the motion from its prior at every step, largely
     ignoring the corrected input (measured: a walk's pelvis keys 0.5-1.3 m off before every
     step's guidance, 0.36 m after its 5 iterations), so a cold start spends every step
-    re-finding the same displacement and only the last steps' 100 iterations meet the keys."""
+    re-finding the same displacement and only the last steps' 100 iterations meet the keys.
+    root_height_scale: the root-height feature's share of the correction variable (a
+    preconditioner; 1 = plain) on samples whose pelvis height no key sets. With rigid bones
+    near the keys (``bone_weight``), plain L-BFGS meets a foot or wrist key largely by lifting
+    the whole skeleton (every height at once, the root's included: no bone changes length):
+    the README kick (left foot 1 m up) rose the pelvis 17 cm and took the standing foot 13 cm
+    off the floor. With the root's height slow to move, the limb reaches instead; a key only a
+    body rise can reach still gets one (L-BFGS learns the curvature)."""
     rule: ClassVar[str] = "lbfgs"
     smooth_frames: float = 0.0
     bone_weight: float = 0.0
@@ -266,11 +274,13 @@ class LbfgsGuidance(RuleGuidance):
     contact_weight: float = 0.0
     fill_gaps: int = 0
     warm_start: bool = False
+    root_height_scale: float = 1.0
 
     def _validate(self, owner: str) -> None:
         super()._validate(owner)
         for name in ("smooth_frames", "bone_weight", "despike_frames", "contact_weight"):
             _check_number(owner, name, getattr(self, name))
+        _check_number(owner, "root_height_scale", self.root_height_scale, positive=True)
         _check_int(owner, "fill_gaps", self.fill_gaps)
         if not isinstance(self.warm_start, bool):
             raise ValueError(f"{owner}.warm_start must be True or False, got {self.warm_start!r}")
@@ -311,8 +321,10 @@ def make_guidance(rule: str = "lbfgs", **settings: Any) -> RuleGuidance:
 # polish_iters 60 -> 150 (the v3 model; the polish had not converged where a key needs the body
 # re-posed to reach it with rigid bones): the 30 s timeline's wave key (wrist at 1.6 m) 3.4 -> 1.6 cm,
 # the bench_sampling walk 0.79 -> 0.69 cm and bone CV 0.85 -> 0.66 %, about the same time.
+# root_height_scale 0.3 (benchmarks/control_quality.py --settings root_height_plain,default): the README
+# kick's pelvis rose 21 cm and its standing foot left the floor with 1.0; with 0.3 both stay, keys as met.
 SPIKE_FREE = {"smooth_frames": 8.0, "bone_weight": 1.0, "despike_frames": 1.5, "polish_iters": 150, "fill_gaps": 1,
-              "warm_start": True}
+              "warm_start": True, "root_height_scale": 0.3}
 GUIDANCE_PRESETS: dict[str, RuleGuidance] = {
     # The official inference exactly (use with T = 1000 DDPM steps): K_e 10, K_l 500, T_s 10,
     # τ = 20·max(Σ_t, 0.01)/V, frame-0 gradient zeroed, guiding μ_t, no early exit.
@@ -324,9 +336,10 @@ GUIDANCE_PRESETS: dict[str, RuleGuidance] = {
     # removes the realism branch's one-frame kinks (no teleports).
     "default": LbfgsGuidance(iters_early=5, iters_late=100, late_threshold=2, zero_frame0=False, tol=0.005,
                              **SPIKE_FREE),
-    # Previews (~20 steps): L-BFGS, 3 iterations per step, up to 100 on the last step, stop at
-    # 1 cm; spike-free as default.
-    "fast": LbfgsGuidance(iters_early=3, iters_late=100, late_threshold=1, zero_frame0=False, tol=0.01,
+    # Previews (~20 steps): L-BFGS, 3 iterations per step, up to 100 on the last 2 steps, stop at
+    # 1 cm; spike-free as default. (100 on the last step only: the bench_sampling walk's keys
+    # spiked 29 % of the time, 14 % with the last two, for 12 % more time.)
+    "fast": LbfgsGuidance(iters_early=3, iters_late=100, late_threshold=2, zero_frame0=False, tol=0.01,
                           **SPIKE_FREE),
 }
 
@@ -393,6 +406,14 @@ def despike(features: torch.Tensor, mask: torch.Tensor, sigma: float, window: fl
     return features + weight[..., None] * (smoothed - features)
 
 
+def root_height_share(scale: float, base: torch.Tensor) -> torch.Tensor:
+    """``[1, 1, F]`` per-feature shares of a correction of ``base [B, T, F]``: ``scale`` on the
+    root height (feature 3), 1 elsewhere (:attr:`LbfgsGuidance.root_height_scale`)."""
+    share = torch.ones(1, 1, base.shape[-1], dtype=base.dtype, device=base.device)
+    share[..., ROOT_HEIGHT_FEATURE] = scale
+    return share
+
+
 def keyframe_window(mask: torch.Tensor, width: float) -> torch.Tensor:
     """``[B, T]`` float64 in [0, 1]: exp(−d²/2·width²), d = frames to the sample's nearest
     keyframe (``mask`` bool ``[B, T, 22, 3]``); all zeros for a sample without keyframes."""
@@ -410,7 +431,9 @@ def fill_short_gaps(target: torch.Tensor, mask: torch.Tensor, gap: int) -> tuple
     ``[B, T, 22, 3]``). Guidance pulling only every other frame left a 3-5 cm zig-zag on a dense
     pelvis circle (measured); sparse keys are untouched. The presets use ``gap`` 1, not wider:
     filling the spiral preset's keys every 4th frame removed its zig-zag but forced its ±20 cm
-    pelvis bob onto every frame, and the bones stretched (CV 8 % -> 19 %, measured)."""
+    pelvis bob onto every frame, and the bones stretched (CV 8 % -> 19 %, measured).
+    A dense path's ends are continued the same way (linearly, from its two end keys, up to
+    ``gap`` frames): the circle preset's last frame, unkeyed, let the pelvis pop up 6 cm."""
     keyed = mask.permute(0, 2, 3, 1).reshape(-1, mask.shape[1]).cpu().numpy()       # [B·22·3, T]
     values = target.permute(0, 2, 3, 1).reshape(-1, mask.shape[1]).detach().cpu().numpy().copy()
     filled = keyed.copy()
@@ -421,6 +444,16 @@ def fill_short_gaps(target: torch.Tensor, mask: torch.Tensor, gap: int) -> tuple
                 span = np.arange(a + 1, b)
                 values[row, span] = values[row, a] + (values[row, b] - values[row, a]) * (span - a) / (b - a)
                 filled[row, span] = True
+        t = keyed.shape[1]
+        for end, inner, step in ((frames[-1], frames[-2] if len(frames) > 1 else None, 1),
+                                 (frames[0], frames[1] if len(frames) > 1 else None, -1)):
+            if inner is None or abs(end - inner) > gap + 1:
+                continue                                   # a sparse key: nothing to continue
+            span = np.arange(end + step, end + step * (gap + 1), step)
+            span = span[(span >= 0) & (span < t)]
+            slope = (values[row, end] - values[row, inner]) / (end - inner)
+            values[row, span] = values[row, end] + slope * (span - end)
+            filled[row, span] = True
     shape = (mask.shape[0], mask.shape[2], mask.shape[3], mask.shape[1])
     out_t = torch.as_tensor(values.reshape(shape), dtype=target.dtype).permute(0, 3, 1, 2).to(target.device)
     out_m = torch.as_tensor(filled.reshape(shape)).permute(0, 3, 1, 2).to(mask.device)
@@ -657,6 +690,8 @@ class SpatialGuidance:
             bone_ref = torch.as_tensor(TARGET_BONE_LENGTHS[1:], dtype=base.dtype, device=base.device)
             bone_w = cfg.bone_weight * keyframe_window(mask, max(cfg.smooth_frames, 1.0)).to(base)[..., None]
         keep = frame_keep
+        if cfg.root_height_scale != 1.0 and not bool(mask[..., 0, 1].any()):
+            keep = keep * root_height_share(cfg.root_height_scale, base)
 
         def features(z: torch.Tensor) -> torch.Tensor:
             step = torch.bmm(smooth, z) if smooth is not None else z

@@ -61,7 +61,10 @@ def control_section(d: dict) -> list[str]:
            "`default` today's (smooth correction, rigid bones near keys, despiking, polish; a path keyed every "
            "other frame is filled in; a route walked by a borrowed walk keeps its legs; each step's correction "
            "starts from the last one's), `cold_start` today's with every step's correction started from zero, "
-           "`default_cleanup` today's with the studio's foot cleanup on. "
+           "`default_cleanup` today's with the studio's foot cleanup on, `root_height_plain` today's with the "
+           "root height as free to move as any other feature in the correction (L-BFGS lifts the whole body to "
+           "reach a foot or wrist key). *pelvis rise* is the pelvis' highest point above its median height, "
+           "*floating* the share of frames whose lowest foot joint is more than 5 cm above the floor. "
            "A keyframe *spikes* when the controlled joint's second difference there exceeds max(3 cm, 1.5 × its "
            "95th percentile in real clips); *neighbour error* is the 95th percentile distance from the target one "
            "frame before / after a keyframe; *foot alt./s* how often the supporting foot changes sides (a real "
@@ -69,13 +72,13 @@ def control_section(d: dict) -> list[str]:
            "so a low swing foot counts too).", "",
            *_header("scenario", "setting", "mean err (m)", "max err (m)", "keyframes that spike",
                     "max accel at key (m)", "neighbour err (m)", "bone CV", "mean accel (m/s²)", "skating",
-                    "foot alt./s", "s / sample")]
+                    "foot alt./s", "pelvis rise (m)", "floating", "s / sample")]
     for r in d["rows"]:
         out.append(f"| {r['scenario']} | {r['setting']} | {_f(r['mean_error_m'], 4)} | {_f(r['max_error_m'], 4)} | "
                    f"{_f(r['keyframe_spike_share'], 2)} | {_f(r['max_keyframe_accel_m'], 3)} | "
                    f"{_f(r['neighbor_error_m'], 3)} | {_f(r['bone_length_cv'], 3)} | {_f(r['mean_acceleration'], 2)} | "
                    f"{_f(r['foot_skating_ratio'], 2)} | {_f(r.get('contact_alternations_per_s'), 2)} | "
-                   f"{_f(r['s_per_sample'], 2)} |")
+                   f"{_f(r.get('pelvis_rise_m'), 3)} | {_f(r.get('float_share'), 2)} | {_f(r['s_per_sample'], 2)} |")
     if (RESULTS / "control_quality.png").is_file():
         out += ["", "![controlled joints around their keyframes](results/control_quality.png)"]
     return out + [""]

@@ -274,8 +274,8 @@ def test_contact_weight_keeps_a_planted_foot_planted(norms, reference_dir):
 
 
 def test_a_path_keyed_every_other_frame_is_filled():
-    """fill_short_gaps: a one-frame hole between keys is keyed by interpolation, per axis; a
-    sparse key stays alone."""
+    """fill_short_gaps: a one-frame hole between keys is keyed by interpolation, per axis, and a
+    dense path's end is continued; a sparse key stays alone."""
     from omni.guidance import fill_short_gaps
 
     target = torch.zeros(1, 12, 22, 3)
@@ -285,6 +285,39 @@ def test_a_path_keyed_every_other_frame_is_filled():
     mask[0, [2, 9], 21] = True                       # a wrist keyed at 2 and 9: far apart
     target[0, [2, 9], 21] = 1.2
     t, m = fill_short_gaps(target, mask, 1)
-    assert m[0, :5, 0, 1].all() and not m[0, 5:, 0, 1].any() and not m[0, :, 0, [0, 2]].any()
+    # the path's end continues one frame (linearly), not further
+    assert m[0, :6, 0, 1].all() and not m[0, 6:, 0, 1].any() and not m[0, :, 0, [0, 2]].any()
     assert t[0, 1, 0, 1] == pytest.approx(0.9) and t[0, 3, 0, 1] == pytest.approx(0.95)
+    assert t[0, 5, 0, 1] == pytest.approx(0.85)
     assert torch.equal(m[0, :, 21], mask[0, :, 21]) and torch.equal(t[0, :, 21], target[0, :, 21])
+
+
+def test_root_height_scale_moves_the_limb_before_the_body(norms, reference_dir):
+    """LbfgsGuidance.root_height_scale: a foot key 40 cm above a real walk's foot is met in both
+    cases, but plain L-BFGS lifts the whole body towards it (the root height moves every joint)
+    while the scaled correction lifts the leg; a sample whose pelvis height is keyed is not
+    scaled (the body must move there)."""
+    from omni.motion.representation import joints_to_features
+
+    fn, hn = norms
+    walk = np.load(reference_dir / "humanml3d" / "new_joints_012314.npy").astype(np.float64)[:61]
+    mu = torch.as_tensor(fn.normalize(joints_to_features(walk)), dtype=torch.float32)[None]   # [1, 60, 263]
+    # rigid bones near the key: plain L-BFGS then finds lifting the whole body cheapest
+    base = LbfgsGuidance(iters_early=60, zero_frame0=False, smooth_frames=4.0, bone_weight=1.0, tol=0.005)
+    start = SpatialGuidance(base, fn, hn).decode(mu)
+    target, mask = start.clone(), torch.zeros(1, 60, 22, 3, dtype=torch.bool)
+    target[0, 30, 10, 1] += 0.4
+    mask[0, 30, 10] = True
+    rise = {}
+    for scale in (1.0, 0.3):
+        g = SpatialGuidance(base.replace(root_height_scale=scale), fn, hn)
+        out = g.decode(g(mu, 5, 1e-4, target, mask))
+        assert keyframe_errors(out, target, mask).max() < 0.01, scale
+        rise[scale] = float(out[0, 30, 0, 1] - start[0, 30, 0, 1])
+    assert rise[0.3] < 0.6 * rise[1.0] and rise[1.0] > 0.02, rise      # measured: 1.3 vs 2.6 cm
+    pelvis = mask.clone()
+    pelvis[0, 10, 0] = True                                      # the pelvis height is keyed too
+    outs = [SpatialGuidance(base.replace(root_height_scale=s), fn, hn)(mu, 5, 1e-4, target, pelvis) for s in (1.0, 0.3)]
+    assert torch.equal(outs[0], outs[1])
+    with pytest.raises(ValueError, match="root_height_scale"):
+        base.replace(root_height_scale=0.0)

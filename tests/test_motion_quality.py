@@ -11,7 +11,8 @@ import torch
 from omni.eval.metrics import foot_skating_ratio
 from omni.eval.smoothness import (bone_length_cv, keyframe_spike_metrics, mean_acceleration, second_difference,
                                   spike_thresholds)
-from omni.motion.foot_cleanup import FootCleanupConfig, clean_feet, detect_contacts, two_bone_ik
+from omni.motion.foot_cleanup import (PLANTED_TOE_MAX_M, REACH_SHARE, SWING_SPEED, FootCleanupConfig, clean_feet,
+                                     detect_contacts, two_bone_ik)
 from omni.motion.representation import TARGET_BONE_LENGTHS
 
 torch.set_num_threads(1)
@@ -75,15 +76,20 @@ def test_foot_cleanup_locks_a_sliding_foot_and_keeps_controls(reference_dir: Pat
     after = foot_skating_ratio(cleaned[None])[0]
     assert contacts["left"].any() and after < before
     # no jump where the slide begins: the toe stays pinned where it touched down (pinned to the
-    # segment's median instead, it jumped ~35 cm); later, out of the hip's reach, it is dragged
+    # segment's median instead, it jumped ~35 cm) on the floor, while the hip can reach it; then
+    # the lock gives way, the toe catching up no faster than a real swing
     step = np.linalg.norm(np.diff(cleaned[:, 10], axis=0), axis=-1)
-    assert step[30:70].max() < 0.01, step[30:70].max()
-    # thigh and shin keep the skeleton's lengths where the leg was moved
+    reach = REACH_SHARE * (TARGET_BONE_LENGTHS[4] + TARGET_BONE_LENGTHS[7])
+    hip_to_locked_ankle = np.linalg.norm(cleaned[40, 7] - cleaned[:, 1], axis=-1)
+    held = np.arange(40, int(np.argmax(hip_to_locked_ankle[40:] > reach)) + 40 - 1)
+    assert len(held) >= 5 and step[held].max() < 1e-6 and np.all(cleaned[held, 10, 1] <= PLANTED_TOE_MAX_M + 1e-6)
+    assert step[30:80].max() <= SWING_SPEED / 20 + 0.01, step[30:80].max()
+    # thigh and shin keep the skeleton's lengths where the leg was locked (the synthetic slide
+    # stretches the raw leg; once the lock gives way the toe follows it)
     thigh = np.linalg.norm(cleaned[:, 4] - cleaned[:, 1], axis=-1)
-    moved = np.abs(cleaned[:, 10] - sliding[:, 10]).sum(-1) > 1e-4
-    assert moved.any() and np.allclose(thigh[moved], TARGET_BONE_LENGTHS[4], atol=2e-3)
+    assert np.allclose(thigh[held], TARGET_BONE_LENGTHS[4], atol=2e-3)
     shin = np.linalg.norm(cleaned[:, 7] - cleaned[:, 4], axis=-1)
-    assert np.allclose(shin[moved], TARGET_BONE_LENGTHS[7], atol=2e-3)
+    assert np.allclose(shin[held], TARGET_BONE_LENGTHS[7], atol=2e-3)
     # a lock the hip cannot reach (the body walks 1 m away from a planted foot) gives way instead
     # of stretching the leg: thigh and shin keep the skeleton's lengths on every frame
     far = real.copy()
@@ -143,6 +149,41 @@ def test_foot_cleanup_stops_a_glide_and_keeps_a_real_walk(reference_dir: Path, r
     assert np.allclose(shifted[-1, 0, 2], glide[0, 0, 2] + 0.01 * 2, atol=0.011)
     with pytest.raises(ValueError, match="anchor_root"):
         FootCleanupConfig(anchor_root=1)
+
+
+def test_foot_cleanup_puts_planted_feet_on_the_floor_and_lifts_a_shuffle(reference_dir: Path):
+    """A standing pose floating 8 cm (the network's post-kick stance) comes down onto the floor
+    as a whole without a control (anchor_height) and by leg IK with one; a foot slid 30 cm
+    along the floor between two stances (a step drawn without lifting) clears the floor."""
+    from omni.motion.foot_cleanup import SWING_LIFT_SHARE, anchor_height
+
+    real = _walk(reference_dir)[:120]
+    stand = int(np.argmin(real[:, [10, 11], 1].max(-1)))
+    pose = real[stand] - [0.0, real[stand][:, 1].min(), 0.0]
+    # knees bent a little, so the feet can come down without stretching the legs
+    floating = np.repeat((pose + [0.0, 0.08, 0.0])[None], 60, 0)
+    said = np.zeros((60, 263))
+    said[:, 259:263] = 1.0                  # the model's foot-contact channels say: planted
+    down, contacts = clean_feet(floating, said)
+    assert contacts["left"].all() and contacts["right"].all()
+    assert np.all(down[:, [10, 11], 1].min(-1) <= PLANTED_TOE_MAX_M + 1e-6)
+    assert np.allclose(down[:, 0, 1], floating[:, 0, 1] - (floating[0, [10, 11], 1].min() - PLANTED_TOE_MAX_M), atol=1e-4)
+    sunk = anchor_height(floating - [0.0, 0.2, 0.0], contacts)
+    assert np.allclose(sunk[:, [10, 11], 1].min(-1), 0.0, atol=1e-6)           # a sunk body comes up
+    mask = np.zeros(floating.shape, dtype=bool)
+    mask[30, 21] = True
+    lowered, _ = clean_feet(floating, said, control_mask=mask)
+    assert np.array_equal(lowered[:, 0], floating[:, 0].astype(np.float32))     # the body stays ...
+    assert lowered[:, [10, 11], 1].max() < floating[:, [10, 11], 1].min() - 0.03   # ... the feet come down
+    # the left foot slides 30 cm on the floor over frames 20..24 (1.5 m/s, within reach), stands
+    # before and after
+    shuffle = np.repeat(pose[None], 50, 0).astype(np.float64)
+    slide = np.clip((np.arange(50) - 20) / 4.0, 0.0, 1.0)[:, None] * np.array([0.0, 0.0, 0.3])
+    for j in (7, 10):
+        shuffle[:, j] += slide
+    stepped, _ = clean_feet(shuffle, config=FootCleanupConfig(anchor_root=False))
+    assert stepped[20:25, 10, 1].max() - PLANTED_TOE_MAX_M >= 0.9 * SWING_LIFT_SHARE * 0.3
+    assert abs(stepped[-1, 10, 2] - shuffle[-1, 10, 2]) < 0.03      # it lands where it went (as far as the hip reaches)
 
 
 @pytest.fixture(scope="module")

@@ -92,9 +92,10 @@ CHANGES = {
     "paper": {"scale": 5.0, "min_variance": 1e-4, "divide_by_keyframes": False},
     "adam": {"lr": 0.2, "lr_late": 0.01, "lr_decay": 0.1},
     "normalized": {"lr": 0.2, "lr_late": 0.01, "lr_decay": 0.1},
-    "lbfgs": {"smooth_frames": 4.0, "bone_weight": 1.0, "despike_frames": 1.5, "contact_weight": 10.0,
-              "fill_gaps": 9, "warm_start": True},
+    "lbfgs": {"smooth_frames": 4.0, "bone_weight": 2.0, "despike_frames": 1.5, "contact_weight": 10.0,
+              "fill_gaps": 9, "warm_start": True, "root_height_scale": 0.3},
 }
+BASE = {"lbfgs": {"bone_weight": 1.0}}
 # the fields every rule reads, changed so that they act on one of the two steps guided below
 # (t = 2 late, t = 7 early with T_s = 5): K_e, K_l, T_s 8 (t = 7 turns late), frame 0 (a pelvis
 # keyframe sits there), a tolerance every start already meets, no guidance above t = 3
@@ -121,11 +122,12 @@ def test_every_field_of_a_rule_changes_the_result(rule: str) -> None:
     mu = torch.randn(1, 30, 263) * 0.3
     target = torch.zeros(1, 30, 22, 3)
     mask = torch.zeros(1, 30, 22, 3, dtype=torch.bool)
-    mask[0, [0, 10, 20], 0] = True
-    mask[0, 25, 21] = True
+    mask[0, [0, 10, 20], 0, 0::2] = True     # a pelvis path on the floor (its height free) ...
+    mask[0, 25, 21] = True                   # ... and a wrist
     target[0, :, 0] = torch.tensor([0.3, 0.9, 0.5])
     target[0, 25, 21] = torch.tensor([0.2, 1.4, 0.8])
-    base = RULE_CONFIGS[rule](iters_early=6, iters_late=10, late_threshold=5, zero_frame0=True)
+    # lbfgs: with rigid bones near the keys (the root height then moves with the skeleton)
+    base = RULE_CONFIGS[rule](iters_early=6, iters_late=10, late_threshold=5, zero_frame0=True, **BASE.get(rule, {}))
     ref = _guided(base, norms, mu, target, mask)
     assert ((ref - mu).abs().flatten(1).max(1).values > 1e-6).all(), rule
     for field, value in {**CHANGES[rule], **COMMON}.items():

@@ -10,14 +10,20 @@
    slide of a foot planted on both that frame and the one before (lightly smoothed, so
    a change of stance does not jerk the root). A "kick" the network renders as a standing pose
    drifting forward at the data's mean root speed (0.55 m/s) then stands; a walk walks over
-   its stance feet; with both feet planted the body follows the one that slides least. With a
-   control it is off: shifting the body would move a controlled joint.
-3. *Lock*: during a contact segment the toe joint is pinned where it touched down (its height
-   clamped to the floor), the pinning offset faded in and out over ``blend_frames`` beside the
-   segment so nothing jumps.
+   its stance feet; with both feet planted the body follows the one that slides least. Then
+   the body comes down onto (or up out of) the floor by the height of its lowest planted toe
+   (``anchor_height``: the network left its post-kick stance 8 cm up). With a control both are
+   off: shifting the body would move a controlled joint.
+3. *Lock* (:func:`plant_segments`): during a contact segment the toe joint is pinned where it
+   touched down, on the floor (height clamped into [0, 1 cm], where real planted toes are).
+   A lock the hip can no longer reach gives way and the foot steps to where the network has
+   it, at a real swing's pace, one foot at a time; between two locks the toe clears the floor
+   as a real swing does. The pinning offset fades in and out over ``blend_frames`` beside the
+   locks so nothing jumps.
 4. *Leg IK*: the ankle and toe move by the same offset and the knee is re-solved analytically
-   (two-bone IK with the original knee as the pole), so thigh and shin keep their lengths.
-   The hips never move in this step, so nothing above the legs changes.
+   (two-bone IK with the original knee as the pole), so thigh and shin keep their lengths; an
+   ankle out of the hip's reach comes back onto it. The hips never move in this step, so
+   nothing above the legs changes.
 
 A frame where the user controls any joint of that leg (knee, ankle, toe) is never touched, and
 the lock fades out ``blend_frames`` before it: a controlled joint stays exactly on its target.
@@ -34,6 +40,19 @@ from omni.motion import skeleton as sk
 LEGS = {"left": (1, 4, 7, 10), "right": (2, 5, 8, 11)}
 CONTACT_CHANNELS = {"left": (259, 260), "right": (261, 262)}
 REACH_SHARE = 0.995   # a locked ankle stays within this share of thigh + shin from the hip
+# Real planted toes (our data, foot < 0.2 m/s): height 0.2 cm median, 1.0 cm at the 95th
+# percentile.
+PLANTED_TOE_MAX_M = 0.01   # a lock's height is clamped into [0, this]: planted feet touch the floor
+# m/s: a lock that gave way locks again once a swing this fast on average has caught the toe
+# up (real strides: 0.7-1.4 m in 0.35-0.5 s)
+SWING_SPEED = 1.5
+SWING_FRAMES = 6           # about one swing (0.4 m at SWING_SPEED): no release this close before the other foot's
+# A toe that travels d between two locks clears the floor by at least share * d, up to the
+# maximum (real swings, toe joint above its lock heights: median 3.2 cm over 0.4-0.7 m, 4.8 cm
+# over 0.7-1.0 m, 7.7 cm beyond; about 0.05 d).
+SWING_LIFT_SHARE = 0.05
+SWING_LIFT_MAX_M = 0.08
+SWING_MAX_FRAMES = 20      # longer gaps between locks are not steps: left as they are
 
 
 @dataclass(frozen=True)
@@ -121,18 +140,90 @@ def anchor_root(joints: np.ndarray, contacts: dict[str, np.ndarray], smooth_fram
     size = np.where(planted, np.linalg.norm(np.where(planted[..., None], slides, 0.0), axis=-1), np.inf)
     least = np.argmin(size, axis=0)                          # (T,)
     chosen = slides[least, np.arange(t)]
-    step = -np.where(np.isfinite(chosen), chosen, 0.0)
-    if smooth_frames > 0 and t > 1:
-        radius = int(np.ceil(3 * smooth_frames))
-        kernel = np.exp(-0.5 * (np.arange(-radius, radius + 1) / smooth_frames) ** 2)
-        kernel /= kernel.sum()
-        padded = np.pad(step, ((radius, radius), (0, 0)))   # zero steps outside: the total is kept
-        step = np.stack([np.convolve(padded[:, k], kernel, mode="valid") for k in range(2)], -1)
+    step = _smooth(-np.where(np.isfinite(chosen), chosen, 0.0), smooth_frames)  # the total is kept
     shift = np.cumsum(step, axis=0)
     out = joints.copy()
     out[:, :, 0] += shift[:, None, 0]
     out[:, :, 2] += shift[:, None, 1]
     return out
+
+
+def anchor_height(joints: np.ndarray, contacts: dict[str, np.ndarray], smooth_frames: float = 2.0) -> np.ndarray:
+    """``joints (T, 22, 3)`` shifted vertically so the lowest planted toe (``contacts`` per side)
+    touches the floor (height in [0, ``PLANTED_TOE_MAX_M``]): a body floating with straight
+    legs comes down, one sunk into the floor comes up. Frames with no planted foot (a jump's
+    flight) take the shift interpolated between their neighbours, then the shift is smoothed by
+    a Gaussian of ``smooth_frames``. Only heights change."""
+    t = joints.shape[0]
+    toes = np.stack([joints[:, LEGS[side][3], 1] for side in LEGS], -1)                 # (T, 2)
+    planted = np.stack([contacts[side] for side in LEGS], -1)
+    frames = np.flatnonzero(planted.any(-1))
+    if len(frames) == 0:
+        return joints
+    lowest = np.where(planted, toes, np.inf).min(-1)[frames]
+    need = np.clip(lowest, 0.0, PLANTED_TOE_MAX_M) - lowest
+    shift = np.interp(np.arange(t), frames, need)
+    shift = _smooth(shift[:, None], smooth_frames, edge="edge")[:, 0]
+    out = joints.copy()
+    out[:, :, 1] += shift[:, None]
+    return out
+
+
+def _smooth(x: np.ndarray, sigma: float, edge: str = "constant") -> np.ndarray:
+    """Gaussian smoothing of ``x (T, C)`` along time (``sigma`` frames, 0: none); ``edge``
+    pads as :func:`numpy.pad` (``"constant"``: zeros, which keeps the sum of per-frame steps)."""
+    if sigma <= 0 or len(x) < 2:
+        return x
+    radius = int(np.ceil(3 * sigma))
+    kernel = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
+    kernel /= kernel.sum()
+    padded = np.pad(x, ((radius, radius), (0, 0)), mode=edge)
+    return np.stack([np.convolve(padded[:, k], kernel, mode="valid") for k in range(x.shape[1])], -1)
+
+
+def plant_segments(joints: np.ndarray, flags: np.ndarray, leg: tuple[int, int, int, int], fps: int = sk.FPS,
+                   other_swings: np.ndarray | None = None) -> list[tuple[int, int, np.ndarray]]:
+    """The locks of one foot (``leg`` = hip, knee, ankle, toe joints): ``[(start, end, toe
+    position (3,))]`` for the contact ``flags (T,)``.
+
+    A lock holds the toe where it touched down (height clamped into [0, ``PLANTED_TOE_MAX_M``])
+    until the hip can no longer reach it (``REACH_SHARE`` of thigh + shin); then it gives way
+    and the foot steps (a network that glides the body off its feet, or shuffles a foot after
+    it, renders a step without lifting it; held, the lock would drag the foot and lift it off
+    the floor), but not while the other foot swings (``other_swings (T,)`` bool): one foot
+    steps at a time. The toe locks again (where the network has it then) once a ``SWING_SPEED``
+    swing can have caught it up."""
+    from omni.motion.representation import TARGET_BONE_LENGTHS
+
+    hip, knee, ankle, toe = leg
+    limit = REACH_SHARE * (TARGET_BONE_LENGTHS[knee] + TARGET_BONE_LENGTHS[ankle])
+    busy = np.zeros(len(flags), dtype=bool)
+    if other_swings is not None:   # no release within one swing's time before the other foot swings
+        for k in np.flatnonzero(other_swings):
+            busy[max(k - SWING_FRAMES, 0):k + 1] = True
+    locks = []
+    for a, b in _segments(flags):
+        while a < b:
+            lock = joints[a, toe].copy()
+            lock[1] = min(max(lock[1], 0.0), PLANTED_TOE_MAX_M)
+            # a foot only a straighter-than-straight leg would put on the floor goes as low as it reaches
+            rise = joints[a, ankle, 1] - joints[a, toe, 1]
+            flat = float(np.linalg.norm((joints[a, ankle] + lock - joints[a, toe] - joints[a, hip])[[0, 2]]))
+            if flat < limit:
+                lock[1] = min(max(lock[1], joints[a, hip, 1] - np.sqrt(limit ** 2 - flat ** 2) - rise + 1e-6),
+                               max(joints[a, toe, 1], lock[1]))
+            locked_ankle = joints[a:b, ankle] + (lock - joints[a:b, toe])
+            away = (np.linalg.norm(locked_ankle - joints[a:b, hip], axis=-1) > limit) & ~busy[a:b]
+            end = a + int(np.argmax(away)) if away.any() else b
+            if end > a:
+                locks.append((a, end, lock))
+            if end == b:
+                break
+            # the swing needs the frames a real one would take to catch the toe up
+            behind = np.linalg.norm((joints[end:b, toe] - lock)[:, [0, 2]], axis=-1)
+            caught = np.arange(end, b) - (end - 1) >= behind / (SWING_SPEED / fps)
+            a = max(end + int(np.argmax(caught)), a + 1) if caught.any() else b
+    return locks
 
 
 def _ramp_weights(flags: np.ndarray, blend: int) -> np.ndarray:
@@ -182,39 +273,65 @@ def clean_feet(joints: np.ndarray, features: np.ndarray | None = None, control_m
 
     contacts = detect_contacts(joints, features, config)
     if config.anchor_root and (control_mask is None or not np.asarray(control_mask).any()):
-        joints = anchor_root(joints, contacts, config.anchor_smooth_frames)
+        joints = anchor_height(anchor_root(joints, contacts, config.anchor_smooth_frames), contacts)
     out = joints.copy()
+    swinging = np.zeros(t, dtype=bool)    # frames where the foot already cleaned swings between locks
     for side, (hip, knee, ankle, toe) in LEGS.items():
-        flags = contacts[side]
-        if not flags.any():
+        locks = plant_segments(joints, contacts[side], (hip, knee, ankle, toe), other_swings=swinging)
+        for (_, b, _), (a, _, _) in zip(locks[:-1], locks[1:]):
+            swinging[b:a] = True
+        if not locks:
             continue
         # The toe is pinned where it touched down, and the pinning offset fades in / out over
         # blend_frames beside the segment, so the toe's path stays continuous. (Pinning to the
         # segment's median with the offset zero outside it jumped at every segment's ends: a
         # skating stance foot's 22 cm in one frame, measured.)
-        offset = np.zeros((joints.shape[0], 3))
-        for a, b in _segments(flags):
-            lock = joints[a, toe].copy()
-            lock[1] = max(lock[1], 0.0)
+        locked = np.zeros(t, dtype=bool)
+        for a, b, _ in locks:
+            locked[a:b] = True
+        offset = np.zeros((t, 3))
+        for a, b, lock in locks:
             offset[a:b] = lock - joints[a:b, toe]
+        swings = [(b, a, start, end) for (_, b, start), (a, _, end) in zip(locks[:-1], locks[1:])
+                  if a - b <= SWING_MAX_FRAMES]
+        swung = np.zeros(t, dtype=bool)
+        for b, a, _, _ in swings:
+            swung[b:a] = True
+        for a, b, _ in locks:    # a lock's offset fades out beside it, except into a swing
             for k in range(1, config.blend_frames + 1):
                 fade = 1.0 - k / (config.blend_frames + 1.0)
-                if a - k >= 0 and not flags[a - k]:
+                if a - k >= 0 and not (locked | swung)[a - k]:
                     offset[a - k] += fade * offset[a]
-                if b - 1 + k < len(flags) and not flags[b - 1 + k]:
+                if b - 1 + k < t and not (locked | swung)[b - 1 + k]:
                     offset[b - 1 + k] += fade * offset[b - 1]
+        # Between two locks the foot swings: the offset goes linearly from one lock's to the
+        # next, and the toe clears the floor by at least a share of the distance it travels (a
+        # real step's arc), so a foot the network only slides forward steps; a swing that
+        # already lifts higher keeps its own height.
+        for b, a, start, end in swings:
+            gap = a - b
+            phase = np.arange(1, gap + 1) / (gap + 1.0)
+            offset[b:a] = offset[b - 1] + phase[:, None] * (offset[a] - offset[b - 1])
+            travel = float(np.linalg.norm((end - start)[[0, 2]]))
+            if travel < 2 * PLANTED_TOE_MAX_M:
+                continue
+            floor = start[1] + phase * (end[1] - start[1])
+            clear = floor + min(SWING_LIFT_SHARE * travel, SWING_LIFT_MAX_M) * np.sin(np.pi * phase)
+            offset[b:a, 1] += np.maximum(clear - (joints[b:a, toe, 1] + offset[b:a, 1]), 0.0)
         if control_mask is not None:  # never move a leg the user pinned, fade out before it
             pinned = control_mask[:, [knee, ankle, toe]].any((-1, -2))
             offset *= (1.0 - _ramp_weights(pinned, config.blend_frames))[:, None]
-        moved = np.abs(offset).sum(-1) > 0
         thigh, shin = TARGET_BONE_LENGTHS[knee], TARGET_BONE_LENGTHS[ankle]
         # A lock the hip cannot reach gives way: the ankle comes back onto the leg's reach (the
         # foot slides a little) instead of the shin stretching (measured: locks beyond reach
-        # left a bone CV of 2-3 % on controlled samples whose bones were rigid, 0.1-0.4 %).
+        # left a bone CV of 2-3 % on controlled samples whose bones were rigid, 0.1-0.4 %). The
+        # same for a foot the network left out of reach, unless the user pinned that leg.
         reach = joints[:, ankle] + offset - joints[:, hip]
         dist = np.linalg.norm(reach, axis=-1, keepdims=True)
         limit = REACH_SHARE * (thigh + shin)
-        offset = offset + np.where((dist > limit) & moved[:, None], reach * (limit / np.maximum(dist, 1e-9) - 1.0), 0.0)
+        free = np.ones(t, dtype=bool) if control_mask is None else ~control_mask[:, [knee, ankle, toe]].any((-1, -2))
+        offset = offset + np.where((dist > limit) & free[:, None], reach * (limit / np.maximum(dist, 1e-9) - 1.0), 0.0)
+        moved = np.abs(offset).sum(-1) > 0
         new_ankle = joints[:, ankle] + offset
         out[:, toe] = joints[:, toe] + offset
         out[:, ankle] = new_ankle
