@@ -160,11 +160,18 @@ def test_foot_cleanup_is_on_by_default_and_can_be_turned_off(client) -> None:
     *_, on = client.predict("a person walks", control, 1.5, 2, "fast", api_name="/generate")
     *_, off = client.predict("a person walks", control, 1.5, 2, "fast", False, api_name="/generate")
     assert json.loads(on)["settings"]["foot_cleanup"] is True and json.loads(off)["settings"]["foot_cleanup"] is False
+    from omni.motion.foot_cleanup import clean_feet
+
+    # the engine's own runs (no control: the random model's feet then rest on the floor; under the
+    # pelvis keys above they hang in the air, and there is nothing to clean): cleanup on is the
+    # cleanup applied to the run without it, and it moves the feet
     pipe = tiny_pipeline()
-    runs = [pipe.generate("a person walks", **make_request("a person walks", control, 1.5, 2, "fast", steps=STEPS,
-                                                           foot_cleanup=flag).generate_kwargs()).joints
-            for flag in (True, False)]
-    assert np.abs(runs[0] - runs[1]).max() > 1e-3
+    on_run, off_run = (pipe.generate("a person walks", **make_request("a person walks", "", 1.5, 2, "fast", steps=STEPS,
+                                                                      foot_cleanup=flag).generate_kwargs())
+                       for flag in (True, False))
+    expected, _ = clean_feet(off_run.joints[0], off_run.features[0], off_run.target_mask)
+    assert np.allclose(on_run.joints[0], expected, atol=1e-6)
+    assert np.abs(on_run.joints - off_run.joints).max() > 1e-3
 
 
 def test_one_client_cannot_fill_the_queue() -> None:
