@@ -264,8 +264,8 @@ class LbfgsGuidance(RuleGuidance):
     preconditioner; 1 = plain) on samples whose pelvis height no key sets. With rigid bones
     near the keys (``bone_weight``), plain L-BFGS meets a foot or wrist key largely by lifting
     the whole skeleton (every height at once, the root's included: no bone changes length):
-    the README kick (left foot 1 m up) rose the pelvis 17 cm and took the standing foot 13 cm
-    off the floor. With the root's height slow to move, the limb reaches instead; a key only a
+    the README kick (left foot 1 m up) rose the pelvis 21 cm (0.95 -> 1.16 m) and took the
+    standing foot 13 cm off the floor. With the root's height slow to move, the limb reaches instead; a key only a
     body rise can reach still gets one (L-BFGS learns the curvature)."""
     rule: ClassVar[str] = "lbfgs"
     smooth_frames: float = 0.0
