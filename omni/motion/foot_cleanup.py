@@ -294,15 +294,15 @@ def clean_feet(joints: np.ndarray, features: np.ndarray | None = None, control_m
             offset[a:b] = lock - joints[a:b, toe]
         swings = [(b, a, start, end) for (_, b, start), (a, _, end) in zip(locks[:-1], locks[1:])
                   if a - b <= SWING_MAX_FRAMES]
-        swung = np.zeros(t, dtype=bool)
+        held = locked.copy()      # locked or swinging between two locks: no fade there
         for b, a, _, _ in swings:
-            swung[b:a] = True
+            held[b:a] = True
         for a, b, _ in locks:    # a lock's offset fades out beside it, except into a swing
             for k in range(1, config.blend_frames + 1):
                 fade = 1.0 - k / (config.blend_frames + 1.0)
-                if a - k >= 0 and not (locked | swung)[a - k]:
+                if a - k >= 0 and not held[a - k]:
                     offset[a - k] += fade * offset[a]
-                if b - 1 + k < t and not (locked | swung)[b - 1 + k]:
+                if b - 1 + k < t and not held[b - 1 + k]:
                     offset[b - 1 + k] += fade * offset[b - 1]
         # Between two locks the foot swings: the offset goes linearly from one lock's to the
         # next, and the toe clears the floor by at least a share of the distance it travels (a
