@@ -64,6 +64,8 @@ SETTINGS: dict[str, dict] = {
     "cold_start": {"preset": "default", "guidance_warm_start": False},
     # The correction's root-height share at 1 (plain L-BFGS) instead of the default's 0.3.
     "root_height_plain": {"preset": "default", "guidance_root_height_scale": 1.0},
+    # The finished motion's 6 Hz low-pass before the polish switched off.
+    "lowpass_off": {"preset": "default", "guidance_polish_lowpass_hz": None},
     # What the studio shows (its foot-cleanup toggle is on by default).
     "default_cleanup": {"preset": "default", "foot_cleanup": True},
 }

@@ -10,6 +10,7 @@ acceleration relative to the real test clips of the same label, foot skating, bo
 diversity (mean pairwise distance between the samples of one prompt), and *novelty*: the mean
 per-joint distance between a sample and the bank clip window it started from (0 = a replay) —
 a retrieval start must make new motion, not copy the bank. Plus seconds per sample.
+``--lowpass-off s`` adds ``retrieval@s, low-pass off``: the preset without its polish low-pass.
 
 ``kind_accuracy``: for every user prompt of every label (two picks each, seeds 0 and 1), the
 share whose retrieved clip is of the prompt's label, ranking by caption similarity plus the
@@ -92,16 +93,20 @@ def run(args: argparse.Namespace) -> dict:
         raise SystemExit(f"{args.checkpoint} has no retrieval bank (python -m omni build-bank)")
     labels = args.labels.split(",")
     real_acc = real_acceleration_by_label(args.data, labels)
-    settings = [("noise", None)] + [(f"retrieval@{s}", float(s)) for s in args.strengths.split(",")]
+    settings = [("noise", None, {})] + [(f"retrieval@{s}", float(s), {}) for s in args.strengths.split(",")]
+    if args.lowpass_off is not None:
+        settings.append((f"retrieval@{args.lowpass_off}, low-pass off", args.lowpass_off,
+                         {"guidance_polish_lowpass_hz": None}))
     length = int(round(args.seconds * 20))
     rows = []
-    for name, strength in settings:
+    for name, strength, extra in settings:
         per_label = {}
         for lab in labels:
             recs = []
             for prompt in USER_PROMPTS[lab][: args.prompts]:
                 t0 = time.perf_counter()
                 opts = {"init": "noise"} if strength is None else {"init": "retrieval", "init_strength": strength}
+                opts.update(extra)
                 res = pipe.generate(prompt, length=length, seed=args.seed, num_samples=args.seeds,
                                     preset=args.preset, **opts)
                 dt = (time.perf_counter() - t0) / args.seeds
@@ -141,7 +146,8 @@ def run(args: argparse.Namespace) -> dict:
         rows.append({"setting": name, "labels": per_label,
                      "probe_pass": float(np.mean([v["probe_pass"] for v in per_label.values()])),
                      "min_label_probe_pass": float(min(v["probe_pass"] for v in per_label.values())),
-                     "acc_within_1.3x_share": float(np.mean([r <= 1.3 for r in ratios])),
+                     # either way: a motion that barely moves is as far from real as one that jitters
+                     "acc_within_1.3x_share": float(np.mean([1 / 1.3 <= r <= 1.3 for r in ratios])),
                      "median_acc_ratio": float(np.median(ratios)),
                      "skating": float(np.mean([v["skating"] for v in per_label.values()])),
                      "bone_cv": float(np.mean([v["bone_cv"] for v in per_label.values()])),
@@ -160,6 +166,8 @@ def main() -> None:
     ap.add_argument("--data", type=Path, default=Path("data/omni_mocap"))
     ap.add_argument("--labels", default=DEFAULT_LABELS)
     ap.add_argument("--strengths", default="0.3,0.5,0.7")
+    ap.add_argument("--lowpass-off", type=float, default=None, metavar="S",
+                    help="also retrieval@S with the preset's polish low-pass switched off")
     ap.add_argument("--preset", default="default")
     ap.add_argument("--prompts", type=int, default=2, help="user prompts per label")
     ap.add_argument("--seeds", type=int, default=2, help="samples per prompt")
@@ -170,7 +178,7 @@ def main() -> None:
     report = run(args)
     for r in report["rows"]:
         print(f"{r['setting']:14s} probes {r['probe_pass']:.2f} (min {r['min_label_probe_pass']:.2f})  "
-              f"acc<=1.3x real {r['acc_within_1.3x_share']:.2f}  skating {r['skating']:.3f}  "
+              f"acc within 1.3x real {r['acc_within_1.3x_share']:.2f}  skating {r['skating']:.3f}  "
               f"bone CV {r['bone_cv']:.3f}  diversity {r['diversity_m']:.3f} m  "
               f"novelty {r['novelty_m'] if r['novelty_m'] is None else round(r['novelty_m'], 3)}  "
               f"{r['s_per_sample']:.2f} s/sample")

@@ -51,18 +51,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field, fields, replace
+from functools import lru_cache
 from typing import Any, ClassVar, Literal
 
 import numpy as np
 import torch
 
 from omni.motion.representation import TARGET_BONE_LENGTHS, features_to_joints
-from omni.motion.skeleton import FOOT_CONTACT, FOOT_LEFT, FOOT_RIGHT, PARENTS
+from omni.motion.skeleton import FOOT_CONTACT, FOOT_LEFT, FOOT_RIGHT, FPS, PARENTS
 
 __all__ = ["RuleGuidance", "OfficialGuidance", "PaperRuleGuidance", "AdamGuidance", "NormalizedGuidance",
            "LbfgsGuidance", "RULE_CONFIGS", "GUIDANCE_PRESETS", "make_guidance", "SpatialGuidance", "GuidanceStats",
            "training_guidance", "keyframe_errors", "bone_lengths", "temporal_smoother", "despike", "keyframe_window",
-           "fill_short_gaps"]
+           "fill_short_gaps", "spline_lowpass"]
 
 RULES = ("official", "paper", "adam", "normalized", "lbfgs")
 LBFGS_CHUNK = 10  # L-BFGS iterations between tolerance checks
@@ -74,6 +75,7 @@ _CONTACT_JOINTS = [*FOOT_LEFT, *FOOT_RIGHT]   # the joints of the four foot-cont
 _LEGS = ([1, 4, *FOOT_LEFT], [2, 5, *FOOT_RIGHT])   # hip, knee, ankle, toe: left, right
 PLANT_STEP_M = 0.01     # a planted foot joint moves less than this per frame (0.2 m/s) ...
 PLANT_HEIGHT_M = 0.12   # ... and is this close to the floor (an ankle stands ~8 cm up)
+LOWPASS_ORDER = 4       # spline_lowpass: the difference order k (gain falls as f^-2k past the cutoff)
 
 
 def _check_int(owner: str, name: str, v: Any, allow_none: bool = False) -> None:
@@ -118,6 +120,10 @@ class RuleGuidance:
     errors; 0.1 with 60 iterations -> 1 % spikes, 1.5 cm / 2.2 mm. (Weighting it by the local
     key density instead smoothed away the real curvature a long motion's overlap keys carry:
     a lone wrist key next to them missed by 4-8 cm, measured.)
+    polish_lowpass_hz: before the polish, the finished motion's root and joint features pass a
+    zero-phase low-pass with this cutoff (:func:`spline_lowpass`; None = off, official). The
+    network leaves a frame-to-frame tremor in every joint, strongest above 5 Hz, where real
+    motion has almost no energy; a viewer sees it as jitter. The polish then re-meets the keys.
     """
     rule: ClassVar[str] = ""
     iters_early: int = 10
@@ -130,6 +136,7 @@ class RuleGuidance:
     polish_iters: int = 0
     polish_stay: float = 1e-4
     polish_accel: float = 0.1
+    polish_lowpass_hz: float | None = None
 
     def __post_init__(self) -> None:
         self._validate(type(self).__name__)
@@ -147,6 +154,15 @@ class RuleGuidance:
             raise ValueError(f"{owner}.tol must be a positive number of metres, got {self.tol!r}")
         for name in ("polish_stay", "polish_accel"):
             _check_number(owner, name, getattr(self, name))
+        _check_number(owner, "polish_lowpass_hz", self.polish_lowpass_hz, positive=True, allow_none=True)
+        if self.polish_lowpass_hz is not None and self.polish_lowpass_hz >= FPS / 2:
+            raise ValueError(f"{owner}.polish_lowpass_hz must be below the Nyquist frequency {FPS / 2} Hz, "
+                             f"got {self.polish_lowpass_hz!r}")
+
+    @property
+    def polishes(self) -> bool:
+        """Whether a finished motion is polished at all (low-pass and/or L-BFGS)."""
+        return self.polish_iters > 0 or self.polish_lowpass_hz is not None
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -323,8 +339,13 @@ def make_guidance(rule: str = "lbfgs", **settings: Any) -> RuleGuidance:
 # the bench_sampling walk 0.79 -> 0.69 cm and bone CV 0.85 -> 0.66 %, about the same time.
 # root_height_scale 0.3 (benchmarks/control_quality.py --settings root_height_plain,default): the README
 # kick's pelvis rose 21 cm and its standing foot left the floor with 1.0; with 0.3 both stay, keys as met.
+# polish_lowpass_hz 6 (the usual cutoff for human motion capture): the network leaves a mm-scale
+# frame-to-frame tremor in every joint, 1-60x the real clips' spectrum above 5.6 Hz; text-only
+# wave / dance / walk (2 seeds): jerk 203 -> 96 m/s³, acceleration 6.9 -> 4.7 m/s²; real clips
+# through the same filter move 0.05 cm rms. Side by side: benchmarks/retrieval.py --lowpass-off,
+# benchmarks/control_quality.py lowpass_off.
 SPIKE_FREE = {"smooth_frames": 8.0, "bone_weight": 1.0, "despike_frames": 1.5, "polish_iters": 150, "fill_gaps": 1,
-              "warm_start": True, "root_height_scale": 0.3}
+              "warm_start": True, "root_height_scale": 0.3, "polish_lowpass_hz": 6.0}
 GUIDANCE_PRESETS: dict[str, RuleGuidance] = {
     # The official inference exactly (use with T = 1000 DDPM steps): K_e 10, K_l 500, T_s 10,
     # τ = 20·max(Σ_t, 0.01)/V, frame-0 gradient zeroed, guiding μ_t, no early exit.
@@ -394,6 +415,28 @@ def _lowpass_matrix(n: int, sigma: float) -> torch.Tensor:
     frames = torch.arange(n, dtype=torch.float64)
     w = torch.exp(-0.5 * ((frames[:, None] - frames[None, :]) / sigma) ** 2)
     return w / w.sum(1, keepdim=True)
+
+
+@lru_cache(maxsize=64)
+def _spline_lowpass_matrix(n: int, cutoff_hz: float, fps: int, order: int) -> torch.Tensor:
+    d = torch.eye(n, dtype=torch.float64)
+    for _ in range(order):
+        d = d[1:] - d[:-1]
+    lam = 1.0 / (2.0 - 2.0 * math.cos(2.0 * math.pi * cutoff_hz / fps)) ** order
+    return torch.linalg.inv(torch.eye(n, dtype=torch.float64) + lam * d.T @ d)
+
+
+def spline_lowpass(x: torch.Tensor, cutoff_hz: float, fps: int = FPS, order: int = LOWPASS_ORDER) -> torch.Tensor:
+    """Zero-phase low-pass of ``x [B, T, F]`` along time: the smoothing spline
+    argmin_y |y − x|² + λ |Δᵏ y|², λ = 1 / s(f_c)ᵏ, whose gain at frequency f is
+    1 / (1 + (s(f) / s(f_c))ᵏ) with s(f) = 2 − 2 cos(2π f / fps): half at the cutoff, ~1 below
+    it. No padding: exact at the ends, and polynomials of degree < k (a still pose, a steady
+    walk) pass unchanged. Measured at 6 Hz (the usual cutoff for human motion capture) on 80
+    real test clips: positions move 0.05 cm rms, mean acceleration keeps 94 %."""
+    if x.shape[1] <= order:
+        return x
+    low = _spline_lowpass_matrix(int(x.shape[1]), float(cutoff_hz), int(fps), int(order)).to(x)
+    return torch.einsum("st,btf->bsf", low, x)
 
 
 def despike(features: torch.Tensor, mask: torch.Tensor, sigma: float, window: float) -> torch.Tensor:
@@ -741,14 +784,27 @@ class SpatialGuidance:
                frame_mask: torch.Tensor | None = None) -> torch.Tensor:
         """Rigid-skeleton polish of a finished motion ``x0 [B, T, 263]`` (normalised): L-BFGS
         (``polish_iters``) on features 0..66 minimising Σ keyframe distance² + Σ over the real
-        frames (``frame_mask [B, T]``, default all) of (bone − skeleton bone)² + ``polish_stay``
-        · Σ Δ². Works without keyframes too. One problem per sample (as :meth:`_lbfgs`)."""
-        if self.config.polish_iters == 0:
+        frames (``frame_mask [B, T]``, default all) of (bone − skeleton bone)² / bone² (scaled to
+        mean weight 1) + ``polish_stay`` · Σ Δ². Works without keyframes too. One problem per sample (as :meth:`_lbfgs`)."""
+        cfg = self.config
+        if cfg.polish_lowpass_hz is not None:
+            x0 = self._lowpass(x0, frame_mask)
+        if cfg.polish_iters == 0:
             return x0
         target, mask = self._keys(target, mask)
         return torch.cat([self._polish_one(x0[b:b + 1], target[b:b + 1], mask[b:b + 1],
                                            None if frame_mask is None else frame_mask[b:b + 1])
                           for b in range(x0.shape[0])])
+
+    def _lowpass(self, x0: torch.Tensor, frame_mask: torch.Tensor | None) -> torch.Tensor:
+        """``x0 [B, T, 263]`` with features 0..66 of each sample's real frames low-passed."""
+        hz = self.config.polish_lowpass_hz
+        lengths = ([x0.shape[1]] * x0.shape[0] if frame_mask is None
+                   else frame_mask.sum(1).tolist())
+        out = x0.clone()
+        for b, n in enumerate(int(v) for v in lengths):
+            out[b:b + 1, :n, :GUIDED_FEATURES] = spline_lowpass(x0[b:b + 1, :n, :GUIDED_FEATURES], hz)
+        return out
 
     def _polish_one(self, x0: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
                     frame_mask: torch.Tensor | None) -> torch.Tensor:
@@ -758,6 +814,10 @@ class SpatialGuidance:
         base = x0[..., :GUIDED_FEATURES].detach()
         x = torch.zeros_like(base, requires_grad=True)
         bones = torch.as_tensor(TARGET_BONE_LENGTHS[1:], dtype=base.dtype, device=base.device)
+        # each bone's *relative* error, (ΔL / L)², scaled to keep the term's mean weight 1: in
+        # metres a 6 cm spine bone weighed 1/20 of a thigh and stayed stretched (text-only bows,
+        # jumps, dances, 2 seeds: largest bone CV 2.1 -> 0.44 %, mean 0.77 -> 0.23 %)
+        bone_scale = bones.pow(2).mean() / bones.pow(2)
         target, mask = target.to(base), mask.to(base.device)
         real = (torch.ones(base.shape[:2], dtype=base.dtype, device=base.device) if frame_mask is None
                 else frame_mask.to(base))[..., None]
@@ -774,7 +834,7 @@ class SpatialGuidance:
             opt.zero_grad()
             joints = self.decode(torch.cat([base + x, rest], -1))
             loss = ((keyframe_errors(joints, target, mask) ** 2).sum()
-                    + (real * (bone_lengths(joints) - bones) ** 2).sum() + cfg.polish_stay * (x ** 2).sum())
+                    + (real * bone_scale * (bone_lengths(joints) - bones) ** 2).sum() + cfg.polish_stay * (x ** 2).sum())
             if cfg.polish_accel > 0:
                 d2 = joints[:, 2:] - 2 * joints[:, 1:-1] + joints[:, :-2]
                 loss = loss + cfg.polish_accel * (controlled * real2 * d2 ** 2).sum()

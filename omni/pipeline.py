@@ -396,7 +396,7 @@ class OmniControlPipeline:
                         generator=generator, device=dev)
         except SamplingCancelled as err:
             raise GenerationCancelled(str(err)) from err
-        if guide is not None and gcfg.polish_iters:
+        if guide is not None and gcfg.polishes:
             x0 = torch.cat([guide.polish(x0[:, :n], target[:, :n], mask[:, :n]), x0[:, n:]], 1)
         with torch.no_grad():
             features = self.feature_norm.denormalize(x0[:, :n])
@@ -513,7 +513,7 @@ class OmniControlPipeline:
                     sampler=settings["sampler"], eta=float(settings["eta"]),
                     guide_fn=guide_fn, guide_on="x_t" if gcfg is not None and gcfg.variable == "x_t" else "mean",
                     generator=generator, device=dev, known=known)
-        if guide is not None and gcfg.polish_iters:
+        if guide is not None and gcfg.polishes:
             x0 = guide.polish(x0, guide.targets_from_hint(hint, mask), mask, frame_mask)
         if frame_mask is not None:
             x0 = x0 * frame_mask[..., None]  # frames past a length were never seen: report zeros

@@ -37,7 +37,7 @@ OVERRIDES: dict[str, str | None] = {
     "guidance_tol": "tol", "guidance_variable": "variable", "zero_frame0": "zero_frame0",
     "guidance_smooth_frames": "smooth_frames", "guidance_bone_weight": "bone_weight",
     "guidance_despike_frames": "despike_frames", "guidance_polish_iters": "polish_iters",
-    "guidance_polish_accel": "polish_accel", "guidance_contact_weight": "contact_weight",
+    "guidance_polish_accel": "polish_accel", "guidance_polish_lowpass_hz": "polish_lowpass_hz", "guidance_contact_weight": "contact_weight",
     "guidance_fill_gaps": "fill_gaps", "guidance_warm_start": "warm_start",
     "guidance_root_height_scale": "root_height_scale",
     "realism": None, "foot_cleanup": None, "init": None, "init_strength": None, "init_fit": None,

@@ -65,7 +65,8 @@ class TrainConfig:
     text_encoder: str = "minilm"
     progress: bool = True
     # bf16 autocast: "auto" = on for CUDA only; "on" also on CPU (AMX CPUs: ~1.5x faster steps,
-    # measured 1.17 vs 1.75 s for a small-model batch of 32 x 120 frames on one core); "off".
+    # measured 1.17 vs 1.75 s for a small-model batch of 32 x 120 frames on one core; on a CPU
+    # without bf16 units, AVX2 only, 15x slower: 63 vs 4.2 s for the default model's batch); "off".
     bf16: str = "auto"
     # Sample-efficiency levers (ours, beyond the official trainer; 0 = official behaviour):
     ema_decay: float = 0.0        # EMA of the weights; the checkpoint's model.safetensors is the EMA

@@ -91,7 +91,7 @@ def retrieval_section(d: dict) -> list[str]:
            f"user prompts ({d['prompts_per_label']} per label × {d['seeds']} seeds, {d['seconds']} s each), no control. "
            "*novelty*: mean per-joint distance between a sample and the bank clip window it started from "
            "(0 would be a replay); *diversity*: mean pairwise distance between samples of one prompt.", "",
-           *_header("start", "prompt probes passed", "worst label", "labels with accel ≤ 1.3× real", "skating",
+           *_header("start", "prompt probes passed", "worst label", "labels with accel within 1.3× of real", "skating",
                     "bone CV", "diversity (m)", "novelty (m)", "s / sample")]
     for r in d["rows"]:
         out.append(f"| {r['setting']} | {_f(r['probe_pass'], 2)} | {_f(r['min_label_probe_pass'], 2)} | "

@@ -10,8 +10,10 @@ cd "$(dirname "$0")/.."
 OUT=${OUT:-runs/v3}
 ARGS=(--data data/omni_mocap --out "$OUT" --steps 200000 --batch-size 32 --lr 2e-4 --warmup-steps 100
       --grad-clip 1.0 --joint-sampling multi --save-every 100 --val-every 400 --keep-every 400 --seed 1
-      --bf16 on --ema-decay 0.999 --hint-drop-prob 0.2 --vel-weight 1.0 --foot-weight 30 --balance-kinds 0.02 --input-skip on --text-tokens 16
+      --bf16 auto --ema-decay 0.999 --hint-drop-prob 0.2 --vel-weight 1.0 --foot-weight 30 --balance-kinds 0.02 --input-skip on --text-tokens 16
       --init-from "${INIT:-omni/weights/default}" --time-limit "${TIME_LIMIT:-120}")
 [ -f "$OUT/training.json" ] && ARGS+=(--resume)
+# bf16 auto: on CUDA only. On CPU it pays only where the CPU has bf16 units (AMX: ~1.5x faster
+# steps); on an AVX2-only CPU (AMD EPYC) autocast made a step 15x slower (63 s vs 4.2 s, measured).
 # One intra-op thread: on 2 shared cores two threads spin-wait on each other (measured ~4x slower).
 OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} exec .venv/bin/python -m omni train "${ARGS[@]}" --no-progress

@@ -228,3 +228,56 @@ def test_rigid_polish_makes_bones_rigid_and_keeps_keyframes():
     assert float(keyframe_errors(after_joints, target, mask).max()) < 0.01
     assert torch.equal(out[..., 67:], x0[..., 67:])  # only the decoded features move
     assert torch.equal(SpatialGuidance(GUIDANCE_PRESETS["paper"], fn, hn).polish(x0, target, mask), x0)
+
+
+def test_spline_lowpass_gain_and_ends():
+    """spline_lowpass at 6 Hz: a 1 Hz sine passes (gain ≥ 0.99 away from the ends), 6 Hz is
+    halved, 9 Hz falls below 0.2, and a still pose plus a straight walk pass exactly, ends included."""
+    from omni.guidance import spline_lowpass
+
+    t = torch.arange(196, dtype=torch.float64)
+    inner = slice(30, 166)
+
+    def gain(hz: float) -> float:
+        x = torch.sin(2 * torch.pi * hz * t / 20)[None, :, None]
+        y = spline_lowpass(x, 6.0)
+        return float(y[0, inner, 0].abs().max() / x[0, inner, 0].abs().max())
+
+    assert gain(1.0) >= 0.99 and 0.45 <= gain(6.0) <= 0.55 and gain(9.0) < 0.2
+    ramp = (0.3 + 0.01 * t)[None, :, None].repeat(1, 1, 2)
+    assert torch.allclose(spline_lowpass(ramp, 6.0), ramp, atol=1e-9)
+
+
+def test_polish_lowpass_removes_a_tremor_and_keeps_keys(reference_dir: Path):
+    """polish_lowpass_hz on a real walk with a ±1 cm frame-to-frame tremor added to its joints:
+    the tremor is gone (acceleration back within 15 % of the clean walk's, 3x above it before),
+    a wrist key is still met after the polish, the features past 66 are untouched; None keeps
+    the tremor (only the L-BFGS polish runs)."""
+    from omni.guidance import GUIDANCE_PRESETS, SpatialGuidance, keyframe_errors
+    from omni.motion.representation import joints_to_features
+    from omni.pipeline import default_norms
+
+    fn, hn = default_norms()
+    walk = _walk(reference_dir)[:101]
+    feats = joints_to_features(walk)                                    # (100, 263)
+    tremor = feats.copy()
+    tremor[:, 4:67] += 0.01 * (-1.0) ** np.arange(100)[:, None]        # ric joints ±1 cm per frame
+    x0 = torch.as_tensor(fn.normalize(tremor), dtype=torch.float32)[None]
+    cfg = GUIDANCE_PRESETS["default"]
+    assert cfg.polish_lowpass_hz == 6.0
+    g = SpatialGuidance(cfg, fn, hn)
+    target = g.decode(torch.as_tensor(fn.normalize(feats), dtype=torch.float32)[None]).detach()
+    clean = mean_acceleration(target.numpy()[0])[0]
+    mask = torch.zeros(1, 100, 22, 3, dtype=torch.bool)
+    mask[0, 50, 21] = True
+    assert mean_acceleration(g.decode(x0).detach().numpy()[0])[0] > 3 * clean
+    out = g.polish(x0, target, mask)
+    joints = g.decode(out).detach()
+    assert abs(mean_acceleration(joints.numpy()[0])[0] / clean - 1) < 0.15
+    assert float(keyframe_errors(joints, target, mask).max()) < 0.01
+    assert torch.equal(out[..., 67:], x0[..., 67:])
+    raw = SpatialGuidance(cfg.replace(polish_lowpass_hz=None), fn, hn)
+    assert mean_acceleration(raw.decode(raw.polish(x0, target, mask)).detach().numpy()[0])[0] > 2.5 * clean
+    for bad in (0.0, -1.0, 10.0, "6"):
+        with pytest.raises(ValueError, match="polish_lowpass_hz"):
+            cfg.replace(polish_lowpass_hz=bad)
