@@ -124,6 +124,8 @@ class RuleGuidance:
     zero-phase low-pass with this cutoff (:func:`spline_lowpass`; None = off, official). The
     network leaves a frame-to-frame tremor in every joint, strongest above 5 Hz, where real
     motion has almost no energy; a viewer sees it as jitter. The polish then re-meets the keys.
+    polish_first_frame: before the low-pass, a first frame that kinks (:meth:`SpatialGuidance.
+    straighten_first_frame`) is continued from frames 1 and 2 instead. False = off (official).
     """
     rule: ClassVar[str] = ""
     iters_early: int = 10
@@ -137,6 +139,7 @@ class RuleGuidance:
     polish_stay: float = 1e-4
     polish_accel: float = 0.1
     polish_lowpass_hz: float | None = None
+    polish_first_frame: bool = False
 
     def __post_init__(self) -> None:
         self._validate(type(self).__name__)
@@ -145,8 +148,9 @@ class RuleGuidance:
         for name in ("iters_early", "iters_late", "late_threshold", "polish_iters"):
             _check_int(owner, name, getattr(self, name))
         _check_int(owner, "skip_above", self.skip_above, allow_none=True)
-        if not isinstance(self.zero_frame0, bool):
-            raise ValueError(f"{owner}.zero_frame0 must be True or False, got {self.zero_frame0!r}")
+        for name in ("zero_frame0", "polish_first_frame"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{owner}.{name} must be True or False, got {getattr(self, name)!r}")
         if self.variable not in ("mu", "x_t"):
             raise ValueError(f"{owner}.variable must be 'mu' or 'x_t', got {self.variable!r}")
         if self.tol is not None and not (isinstance(self.tol, (int, float)) and not isinstance(self.tol, bool)
@@ -162,7 +166,7 @@ class RuleGuidance:
     @property
     def polishes(self) -> bool:
         """Whether a finished motion is polished at all (low-pass and/or L-BFGS)."""
-        return self.polish_iters > 0 or self.polish_lowpass_hz is not None
+        return self.polish_iters > 0 or self.polish_lowpass_hz is not None or self.polish_first_frame
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -345,7 +349,7 @@ def make_guidance(rule: str = "lbfgs", **settings: Any) -> RuleGuidance:
 # through the same filter move 0.05 cm rms. Side by side: benchmarks/retrieval.py --lowpass-off,
 # benchmarks/control_quality.py lowpass_off.
 SPIKE_FREE = {"smooth_frames": 8.0, "bone_weight": 1.0, "despike_frames": 1.5, "polish_iters": 150, "fill_gaps": 1,
-              "warm_start": True, "root_height_scale": 0.3, "polish_lowpass_hz": 6.0}
+              "warm_start": True, "root_height_scale": 0.3, "polish_lowpass_hz": 6.0, "polish_first_frame": True}
 GUIDANCE_PRESETS: dict[str, RuleGuidance] = {
     # The official inference exactly (use with T = 1000 DDPM steps): K_e 10, K_l 500, T_s 10,
     # τ = 20·max(Σ_t, 0.01)/V, frame-0 gradient zeroed, guiding μ_t, no early exit.
@@ -782,11 +786,15 @@ class SpatialGuidance:
 
     def polish(self, x0: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
                frame_mask: torch.Tensor | None = None) -> torch.Tensor:
-        """Rigid-skeleton polish of a finished motion ``x0 [B, T, 263]`` (normalised): L-BFGS
-        (``polish_iters``) on features 0..66 minimising Σ keyframe distance² + Σ over the real
-        frames (``frame_mask [B, T]``, default all) of (bone − skeleton bone)² / bone² (scaled to
-        mean weight 1) + ``polish_stay`` · Σ Δ². Works without keyframes too. One problem per sample (as :meth:`_lbfgs`)."""
+        """Polish of a finished motion ``x0 [B, T, 263]`` (normalised): a kinked first frame
+        straightened (``polish_first_frame``), the low-pass (``polish_lowpass_hz``), then the
+        rigid-skeleton L-BFGS (``polish_iters``) on features 0..66 minimising Σ keyframe distance²
+        + Σ over the real frames (``frame_mask [B, T]``, default all) of (bone − skeleton bone)² /
+        bone² (scaled to mean weight 1) + ``polish_stay`` · Σ Δ². Works without keyframes too.
+        One problem per sample (as :meth:`_lbfgs`)."""
         cfg = self.config
+        if cfg.polish_first_frame:
+            x0 = self.straighten_first_frame(x0)
         if cfg.polish_lowpass_hz is not None:
             x0 = self._lowpass(x0, frame_mask)
         if cfg.polish_iters == 0:
@@ -795,6 +803,29 @@ class SpatialGuidance:
         return torch.cat([self._polish_one(x0[b:b + 1], target[b:b + 1], mask[b:b + 1],
                                            None if frame_mask is None else frame_mask[b:b + 1])
                           for b in range(x0.shape[0])])
+
+    def straighten_first_frame(self, x0: torch.Tensor) -> torch.Tensor:
+        """``x0 [B, T, 263]`` (normalised) with a kinked first frame replaced: where some joint's
+        second difference at frame 1 exceeds the real-motion spike threshold
+        (:func:`omni.eval.smoothness.spike_thresholds`: max(3 cm, 1.5 x its real p95)) and twice
+        its second difference at frame 2, features 0..66 of frame 0 are continued linearly from
+        frames 1 and 2. Started from a retrieved clip, the network gets the first frame wrong:
+        11 % of text-only samples (22 labels x 2) jump 5-15 cm into frame 1 (a kick's standing
+        ankle 15.7 cm, then 1.8 cm per frame); 0 of 200 real test clips trips the rule."""
+        from omni.eval.smoothness import spike_thresholds
+
+        if x0.shape[1] < 4:
+            return x0
+        j = self.decode(x0[:, :4]).detach()                     # [B, 4, 22, 3]; differences ignore the origin
+        d1 = torch.linalg.vector_norm(j[:, 0] - 2 * j[:, 1] + j[:, 2], dim=-1)   # [B, 22]
+        d2 = torch.linalg.vector_norm(j[:, 1] - 2 * j[:, 2] + j[:, 3], dim=-1)
+        limit = torch.as_tensor(spike_thresholds(), dtype=d1.dtype, device=d1.device)
+        kinked = ((d1 > limit) & (d1 > 2 * d2)).any(-1)          # [B]
+        if not bool(kinked.any()):
+            return x0
+        out = x0.clone()
+        out[kinked, 0, :GUIDED_FEATURES] = 2 * x0[kinked, 1, :GUIDED_FEATURES] - x0[kinked, 2, :GUIDED_FEATURES]
+        return out
 
     def _lowpass(self, x0: torch.Tensor, frame_mask: torch.Tensor | None) -> torch.Tensor:
         """``x0 [B, T, 263]`` with features 0..66 of each sample's real frames low-passed."""

@@ -281,3 +281,34 @@ def test_polish_lowpass_removes_a_tremor_and_keeps_keys(reference_dir: Path):
     for bad in (0.0, -1.0, 10.0, "6"):
         with pytest.raises(ValueError, match="polish_lowpass_hz"):
             cfg.replace(polish_lowpass_hz=bad)
+
+
+def test_a_kinked_first_frame_is_straightened(reference_dir: Path):
+    """polish_first_frame: a real walk whose first frame has the right ankle 12 cm off (as the
+    network leaves a retrieved start) gets frame 0 continued from frames 1 and 2 (the ankle back
+    within 5 cm: a swinging ankle continued linearly, 3.4 cm); the real walk itself, and every
+    sample of a batch without a kink, is unchanged."""
+    from omni.guidance import GUIDANCE_PRESETS, SpatialGuidance
+    from omni.motion.representation import joints_to_features
+    from omni.motion.skeleton import JOINT_INDEX
+    from omni.pipeline import default_norms
+
+    fn, hn = default_norms()
+    cfg = GUIDANCE_PRESETS["default"]
+    assert cfg.polish_first_frame
+    g = SpatialGuidance(cfg, fn, hn)
+    feats = joints_to_features(_walk(reference_dir)[:61])
+    clean = torch.as_tensor(fn.normalize(feats), dtype=torch.float32)[None]
+    ankle = JOINT_INDEX["right_ankle"]
+    kinked = feats.copy()
+    kinked[0, 4 + 3 * (ankle - 1)] += 0.12                       # ric x of the right ankle, frame 0
+    bad = torch.as_tensor(fn.normalize(kinked), dtype=torch.float32)[None]
+    batch = torch.cat([clean, bad])
+    out = g.straighten_first_frame(batch)
+    assert torch.equal(out[0], clean[0]) and torch.equal(out[1, 1:], bad[0, 1:])
+    want, got, before = (g.decode(x)[0, 0, ankle] for x in (clean, out[1:], bad))
+    assert float((before - want).norm()) > 0.1 and float((got - want).norm()) < 0.05
+    off = SpatialGuidance(cfg.replace(polish_first_frame=False, polish_iters=0, polish_lowpass_hz=None), fn, hn)
+    assert not off.config.polishes
+    with pytest.raises(ValueError, match="polish_first_frame"):
+        cfg.replace(polish_first_frame=1)
