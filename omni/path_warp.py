@@ -59,6 +59,11 @@ def arc_length(xz: np.ndarray) -> np.ndarray:
     return np.r_[0.0, np.cumsum(step)]
 
 
+def track_speed(xz: np.ndarray) -> np.ndarray:
+    """Per-frame speed ``(T − 1,)`` (metres per frame) of a low-passed track ``(T, 2)``."""
+    return np.linalg.norm(np.diff(_lowpass(xz), axis=0), axis=-1)
+
+
 def speed_mismatch(clip_xz: np.ndarray, path: np.ndarray, stride: int = 4) -> tuple[float, int]:
     """How far a clip's pace is from a path's, frame by frame: min over start frames (every
     ``stride``) and playback rates (``PLAYBACK_RATES``, a slower one costing
@@ -67,10 +72,15 @@ def speed_mismatch(clip_xz: np.ndarray, path: np.ndarray, stride: int = 4) -> tu
     start. A steady walk at the path's pace costs ~0; a dance whose pelvis wanders, or a clip
     twice as fast, ~0.7. ``clip_xz`` ``(Tc, 2)``, ``path`` ``(P, 2)``; ``inf`` when no rate
     lets the clip last the path."""
-    span = len(path) - 1
+    return pace_mismatch(track_speed(clip_xz), track_speed(path), stride)
+
+
+def pace_mismatch(speed: np.ndarray, path_speed: np.ndarray, stride: int = 4) -> tuple[float, int]:
+    """:func:`speed_mismatch` from the two :func:`track_speed` arrays (a bank measuring every
+    clip against one route computes each only once)."""
+    span = len(path_speed)
     v0 = _STILL_M_PER_FRAME
-    want = np.log(np.linalg.norm(np.diff(_lowpass(path), axis=0), axis=-1) + v0)     # (span,)
-    speed = np.linalg.norm(np.diff(_lowpass(clip_xz), axis=0), axis=-1)              # (Tc - 1,)
+    want = np.log(path_speed + v0)                                                 # (span,)
     best = (float("inf"), 0)
     for rate in PLAYBACK_RATES:
         need = int(np.ceil(span * rate))

@@ -146,6 +146,7 @@ class RetrievalBank:
         self.caption_emb = torch.nn.functional.normalize(caption_emb.float(), dim=-1)
         self.text_encoder, self.fingerprint = text_encoder, fingerprint
         self._backwardness: np.ndarray | None = None
+        self._pelvis_speed: list[np.ndarray] | None = None
         given = [v is not None for v in (kinds, pair_kind, kind_weight, kind_bias)]
         if any(given) and not all(given):
             raise ValueError("retrieval bank: the kind classifier is incomplete")
@@ -382,12 +383,16 @@ class RetrievalBank:
         (:func:`omni.path_warp.speed_mismatch`): cost ``(clips, 2)`` and best start ``(clips, 2)``
         (a mirrored clip walks at the same pace); only the clip indices ``clips`` are measured
         when given (the rest inf)."""
-        from omni.path_warp import speed_mismatch
+        from omni.path_warp import pace_mismatch, track_speed
 
+        if self._pelvis_speed is None:   # each clip's low-passed pelvis speed, measured once
+            self._pelvis_speed = [track_speed(self.pelvis[self.offsets[c]:self.offsets[c + 1]][:, [0, 2]])
+                                  for c in range(len(self))]
+        want = track_speed(path)
         cost = np.full((len(self), 2), np.inf)
         start = np.zeros((len(self), 2), dtype=np.int64)
         for c in range(len(self)) if clips is None else clips:
-            cost[c], start[c] = speed_mismatch(self.pelvis[self.offsets[c]:self.offsets[c + 1]][:, [0, 2]], path)
+            cost[c], start[c] = pace_mismatch(self._pelvis_speed[c], want)
         return cost, start
 
     def backwardness(self) -> np.ndarray:
