@@ -102,7 +102,7 @@ class Match:
 @dataclass
 class Start:
     """A clip to start sampling from (:meth:`RetrievalBank.starts`): bank clip, mirrored, first
-    frame (None: any; -1: time-stretched), the pelvis route to lay it onto (or None), caption
+    frame (None: any; -1: time-stretched or looped), the pelvis route to lay it onto (or None), caption
     relevance, best caption, how well it fits the control, and whether it is a walk borrowed
     from another kind of motion because none of the prompt's own clips walks the route."""
 
@@ -116,11 +116,70 @@ class Start:
     borrowed: bool = False
 
 
+MAX_STRETCH = 1.25   # a clip at most this much shorter than the window is time-stretched; a shorter one loops
+LOOP_MIN_FRAMES = 16  # the shortest cycle a clip loops over
+LOOP_BLEND = 6        # frames over which a loop seam's pose difference fades out
+_LOOP_VEL_WEIGHT = 4.0  # velocity (m / frame) against pose (m) in the loop-point match
+
+
 def stretch(joints: np.ndarray, frames: int) -> np.ndarray:
     """``joints`` ``(T, ...)`` time-stretched to ``frames`` frames (linear interpolation)."""
     from omni.path_warp import sample_frames
 
     return sample_frames(joints, np.linspace(0, len(joints) - 1, frames))
+
+
+def extend(joints: np.ndarray, frames: int) -> tuple[np.ndarray, str]:
+    """A clip ``(T, 22, 3)`` shorter than ``frames``, brought to ``frames`` frames, and how:
+    time-stretched when at most ``MAX_STRETCH`` times shorter, else looped (:func:`loop_clip`).
+    Stretching a 77-frame run over a 197-frame window played it 2.6x slower, and the model made
+    a 0.5 m/s jog of it (the run probe asks 1.3 m/s)."""
+    if len(joints) * MAX_STRETCH >= frames:
+        return stretch(joints, frames), f"stretched {len(joints)} -> {frames} frames"
+    out, (a, b) = loop_clip(joints, frames)
+    return out, f"looped {len(joints)} -> {frames} frames (frames {a}..{b})"
+
+
+def loop_clip(joints: np.ndarray, frames: int) -> tuple[np.ndarray, tuple[int, int]]:
+    """``joints`` ``(T, 22, 3)`` played on to ``frames`` frames at its own pace, and its loop
+    frames ``(a, b)``: the clip runs to frame b, then again from frame a + 1 to b, and so on,
+    each repeat turned and moved so that its frame a stands where the last frame b stood.
+    (a, b) is the pair (a in the first third, b − a ≥ max(``LOOP_MIN_FRAMES``, T / 2)) whose
+    poses and velocities relative to the pelvis and its facing match best; what remains of the
+    pose difference at a seam fades out over the repeat's first ``LOOP_BLEND`` frames."""
+    j = np.asarray(joints, dtype=np.float64)
+    n = len(j)
+    yaw = facing_yaw(j)                                              # (T,)
+    root = j[:, 0] * np.array([1.0, 0.0, 1.0])                      # pelvis on the floor plane
+    pose = rotate_yaw(j - root[:, None], -yaw)                       # (T, 22, 3) facing +z
+    vel = rotate_yaw(np.diff(j, axis=0), -yaw[:-1])                  # (T-1, 22, 3)
+    gap = max(LOOP_MIN_FRAMES, n // 2)
+    best, pair = np.inf, (0, n - 2)
+    for a in range(max(1, n // 3)):
+        bs = np.arange(a + gap, n - 1)
+        if len(bs) == 0:
+            break
+        cost = (np.linalg.norm(pose[bs] - pose[a], axis=-1).mean(-1)
+                + _LOOP_VEL_WEIGHT * np.linalg.norm(vel[bs] - vel[a], axis=-1).mean(-1))
+        i = int(np.argmin(cost))
+        if cost[i] < best:
+            best, pair = float(cost[i]), (a, int(bs[i]))
+    a, b = pair
+    out = [j[:b + 1]]
+    turn, shift = 0.0, np.zeros(3)          # the current repeat's placement: rotate by turn, then shift
+    total = b + 1
+    while total < frames:
+        # place clip frame a where the output's last frame stands (the pelvis and its facing)
+        last = out[-1][-1]
+        turn = yaw[b] - yaw[a] + turn
+        here = rotate_yaw(j[a:b + 1] - root[a], np.full(b - a + 1, turn))
+        shift = last[0] * np.array([1.0, 0.0, 1.0])
+        seg = here + shift
+        delta = last - seg[0]                                      # the seam's pose difference
+        fade = np.clip(1.0 - np.arange(1, b - a + 1) / LOOP_BLEND, 0.0, 1.0)[:, None, None]
+        out.append(seg[1:] + fade * delta)
+        total += b - a
+    return np.concatenate(out)[:frames], pair
 
 
 class RetrievalBank:
@@ -344,12 +403,12 @@ class RetrievalBank:
         """How well each clip already meets a control, as the sampler would start from it.
 
         For every (clip, mirrored) pair and every ``length + 1``-frame window (start every
-        ``stride`` frames; a shorter clip is time-stretched to the window), the window is put
+        ``stride`` frames; a shorter clip is brought to the window by :func:`extend`), the window is put
         where :func:`joints_to_features` puts a motion (floor at its lowest point, pelvis xz at
         the origin, facing +z at its first frame) and compared with ``target`` ``(T, 22, 3)``
         on the axes of ``mask`` ``(T, 22, 3)`` bool. Returns the RMS keyframe error in metres
         ``(clips, 2)`` of each pair's best window, and that window's start ``(clips, 2)``
-        (-1: stretched); only the clip indices ``clips`` are measured when given (the rest inf)."""
+        (-1: extended); only the clip indices ``clips`` are measured when given (the rest inf)."""
         keyed = np.argwhere(mask[:length].any(-1))                 # (K, 2): frame, joint
         if len(keyed) == 0:
             raise ValueError("control_fit: the mask has no keyframe within the length")
@@ -366,7 +425,7 @@ class RetrievalBank:
                     keys = joints[starts[:, None] + f[None], j[None]]           # (W, K, 3)
                     first = joints[starts]                                       # (W, 22, 3)
                 else:
-                    window = stretch(joints, length + 1)
+                    window = extend(joints, length + 1)[0]
                     starts, floor = np.array([-1]), window[:, :, 1].min(keepdims=True).reshape(1)
                     keys, first = window[f, j][None], window[:1]
                 keys = keys.copy()
@@ -471,7 +530,8 @@ class RetrievalBank:
 
     def window(self, start: Start, length: int, rng: np.random.Generator) -> tuple[np.ndarray, str]:
         """``(length + 1, 22, 3)`` joints of a :class:`Start` and how they were cut: laid onto its
-        route, its own window, a random window, or (a short clip) time-stretched."""
+        route, its own window, a random window, or (a short clip) time-stretched or looped
+        (:func:`extend`)."""
         from omni.path_warp import warp_onto_path
 
         joints = self.joints(start.clip, start.mirror)
@@ -480,7 +540,7 @@ class RetrievalBank:
         if len(joints) >= length + 1:
             a = int(rng.integers(0, len(joints) - length)) if start.frame is None else start.frame
             return joints[a:a + length + 1], f"frames {a}..{a + length}"
-        return stretch(joints, length + 1), f"stretched {len(joints)} -> {length + 1} frames"
+        return extend(joints, length + 1)
 
     def query(self, text_emb: torch.Tensor, k: int = 8, min_length: int = 0, margin: float = 0.05) -> list[Match]:
         """The ``k`` best (clip, mirror) pairs for a pooled text embedding ``[D]`` by caption

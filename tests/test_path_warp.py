@@ -115,3 +115,21 @@ def test_a_route_that_mostly_stands_is_not_walked():
         mask[f, 0, [0, 2]], target[f, 0] = True, [0.0, 0.5, 1.5]
     assert pelvis_path(target, mask, 160) is None
     assert pelvis_path(target, mask, 60) is not None          # the approach alone is a route
+
+
+def test_a_short_clip_loops_at_its_own_pace():
+    """omni.retrieval.extend: a 70-frame run (2.5 m/s) brought to 197 frames loops at its pace
+    (stretched, it would play at 0.9 m/s) with no jump at the seams and its feet still planted
+    as often; a clip at most MAX_STRETCH shorter is time-stretched."""
+    from omni.retrieval import MAX_STRETCH, extend
+
+    run = walking_clip(70, 2.5, period=8)
+    out, how = extend(run, 197)
+    assert how.startswith("looped 70 -> 197 frames") and out.shape == (197, sk.NUM_JOINTS, 3)
+    speed = np.linalg.norm(np.diff(out[:, 0, [0, 2]], axis=0), axis=-1) * sk.FPS
+    assert speed.mean() == pytest.approx(2.5, rel=0.05) and speed.min() > 2.0
+    travel = np.linalg.norm(np.diff(out, axis=0), axis=-1).max()
+    assert travel <= np.linalg.norm(np.diff(run, axis=0), axis=-1).max() + 0.01
+    assert planted_share(out) == pytest.approx(planted_share(run), abs=0.1)
+    near, how = extend(walking_clip(160), int(160 * MAX_STRETCH))
+    assert how.startswith("stretched") and len(near) == int(160 * MAX_STRETCH)

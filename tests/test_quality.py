@@ -110,7 +110,14 @@ def test_quality_report_schema_on_a_tiny_run(probe_data, tiny_evaluator, tmp_pat
     summary = data["summary"]
     assert {"skating_generated_cleaned", "glide_generated", "glide_generated_cleaned", "glide_real"} <= set(summary)
     assert summary["prompt_pass_rate"] == pytest.approx(np.mean([s["passed"] for s in data["samples"]]))
-    assert data["timing"]["generated_samples"] == 12 + 6 + 4
+    # every user prompt once more at the studio's default length (what a user who sets none sees)
+    at_default = data["samples_default_length"]
+    assert len(at_default) == 12 and {r["length"] for r in at_default} == {120}
+    assert summary["default_length_frames"] == 120
+    assert summary["prompt_pass_rate_default_length"] == pytest.approx(np.mean([r["passed"] for r in at_default]))
+    assert data["probes"]["walk"]["default_length_pass_rate"] == pytest.approx(
+        np.mean([r["passed"] for r in at_default if r["label"] == "walk"]))
+    assert data["timing"]["generated_samples"] == 12 + 12 + 6 + 4
     md = paths["md"].read_text()
     for heading in ("## Summary", "## 1. Prompt following", "## 2. Realism", "## 3. Control without teleports",
                     "## 4. Text–motion evaluator", "python -m omni quality ..."):

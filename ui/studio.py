@@ -21,7 +21,7 @@ from typing import Any, Protocol
 
 import gradio as gr
 
-from omni.motion.skeleton import FPS, MAX_FRAMES, MIN_FRAMES
+from omni.motion.skeleton import DEFAULT_SECONDS, FPS, MAX_FRAMES, MIN_FRAMES
 from ui import editor as ed_mod
 from ui import history as hist_mod
 from ui.control_model import table_to_control, validation_report
@@ -38,7 +38,6 @@ from ui.runner import MAX_VARIATIONS, make_request, run_videos
 STATIC = Path(__file__).resolve().parents[1] / "static"
 # Runs of /generate and of the Generate button share one queue: the model is one.
 CONCURRENCY_ID = "omni-generate"
-DEFAULT_SECONDS = 6.0
 CACHE_CLEANUP = (3600, 24 * 3600)   # gradio's copies of served files: checked hourly, kept a day
 MAX_QUEUED_PER_SESSION = 4          # /generate jobs one client session may have queued or running
 

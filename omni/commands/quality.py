@@ -54,6 +54,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--num-samples", type=int, default=256,
                         help="text-only samples of test captions for FID / R-precision / diversity (>= 256 advised)")
     parser.add_argument("--prompt-seeds", type=int, default=2, help="samples per user prompt (4 prompts per label)")
+    parser.add_argument("--default-length-seeds", type=int, default=1,
+                        help="samples per user prompt at the studio's default length (0 = skip)")
     parser.add_argument("--control-samples", type=int, default=12, help="samples per control setting")
     parser.add_argument("--labels", type=_csv(ACTION_LABELS, "--labels"), default=list(ACTION_LABELS))
     parser.add_argument("--control-settings", type=_csv(CONTROL_SETTINGS, "--control-settings"),
@@ -99,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--data: {args.data} has no meta.json (build it with `python -m omni.data build`)")
     options = dict(args.option)
     cfg = QualityConfig(num_samples=args.num_samples, prompt_seeds=args.prompt_seeds,
+                        default_length_seeds=args.default_length_seeds,
                         control_samples=args.control_samples, labels=args.labels,
                         control_settings=args.control_settings, preset=args.preset, steps=args.steps,
                         options=options, seed=args.seed)

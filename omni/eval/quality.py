@@ -68,6 +68,9 @@ class QualityConfig:
 
     num_samples: int = 256            # text-only samples of test captions for FID / R-precision
     prompt_seeds: int = 2             # samples per user prompt (4 prompts per label)
+    # ... and at the studio's default length (sk.DEFAULT_SECONDS) instead of the label's real
+    # median length: what a user who sets no length sees (a run's bank clip is shorter)
+    default_length_seeds: int = 1
     control_samples: int = 12         # samples per control setting (joints cycle over the six)
     labels: Sequence[str] = ACTION_LABELS
     control_settings: Sequence[str] = CONTROL_SETTINGS
@@ -87,7 +90,7 @@ class QualityConfig:
         if bad:
             raise ValueError(f"control_settings: unknown setting {bad[0]!r}; expected any of "
                              f"{', '.join(CONTROL_SETTINGS)}")
-        for name in ("num_samples", "prompt_seeds", "control_samples", "diversity_times"):
+        for name in ("num_samples", "prompt_seeds", "default_length_seeds", "control_samples", "diversity_times"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ValueError(f"{name}: must be a non-negative integer, got {v!r}")
@@ -243,18 +246,20 @@ class Generator:
         return res
 
 
-def prompt_following(gen: Generator, cfg: QualityConfig, lengths: dict[str, int], bar: tqdm | None
-                     ) -> tuple[list[dict[str, Any]], dict[str, np.ndarray]]:
-    """Generate every user prompt of every label ``prompt_seeds`` times; probe and measure each.
+def prompt_following(gen: Generator, cfg: QualityConfig, lengths: dict[str, int], bar: tqdm | None,
+                     seeds: int | None = None) -> tuple[list[dict[str, Any]], dict[str, np.ndarray]]:
+    """Generate every user prompt of every label ``seeds`` (default ``prompt_seeds``) times at
+    the label's ``lengths``; probe and measure each.
 
     Returns per-sample records and one generated motion per label (for the filmstrip).
     """
+    seeds = cfg.prompt_seeds if seeds is None else seeds
     records, examples = [], {}
     for li, lab in enumerate(cfg.labels):
         length = lengths.get(lab, sk.MAX_FRAMES)
         for pi, prompt in enumerate(USER_PROMPTS[lab]):
             seed = cfg.seed + 1000 * li + pi
-            res = gen(prompt, length=length, seed=seed, num_samples=cfg.prompt_seeds)
+            res = gen(prompt, length=length, seed=seed, num_samples=seeds)
             for si, joints in enumerate(res.joints):
                 feats = probe_features(joints)
                 result = PROBES[lab].check(feats)
@@ -266,7 +271,7 @@ def prompt_following(gen: Generator, cfg: QualityConfig, lengths: dict[str, int]
                                 "realism": realism_metrics(joints), "realism_cleaned": realism_metrics(cleaned)})
                 examples.setdefault(lab, joints.astype(np.float64))
             if bar is not None:
-                bar.update(cfg.prompt_seeds)
+                bar.update(seeds)
     return records, examples
 
 
@@ -511,12 +516,16 @@ def run_quality(pipe: Any, data: str | Path, cfg: QualityConfig, evaluator: Any 
         log(f"real reference: {sum(len(v[1]) for v in refs.values())} clips over {len(refs)} labels")
     real, real_examples = real_reference(data, refs, pipe.feature_norm, cfg.seed)
     lengths = {lab: int(np.clip(v["median_length"], sk.MIN_FRAMES, sk.MAX_FRAMES)) for lab, v in real.items()}
-    total = (len(cfg.labels) * len(USER_PROMPTS[cfg.labels[0]]) * cfg.prompt_seeds if cfg.labels else 0) \
+    total = (len(cfg.labels) * len(USER_PROMPTS[cfg.labels[0]]) * (cfg.prompt_seeds + cfg.default_length_seeds)
+             if cfg.labels else 0) \
         + len(cfg.control_settings) * cfg.control_samples + (cfg.num_samples if evaluator is not None else 0)
     bar = tqdm(total=total, desc="quality", unit="sample", disable=not progress)
     timings: dict[str, float] = {}
     t0 = time.time()
     records, gen_examples = prompt_following(gen, cfg, lengths, bar)
+    default_length = int(round(sk.DEFAULT_SECONDS * sk.FPS))
+    at_default = prompt_following(gen, cfg, {lab: default_length for lab in cfg.labels}, bar,
+                                  cfg.default_length_seeds)[0] if cfg.default_length_seeds else []
     timings["prompts_s"] = time.time() - t0
     t0 = time.time()
     control, control_examples = control_quality(gen, data, clips, cfg, bar) if cfg.control_samples else ({}, [])
@@ -528,6 +537,13 @@ def run_quality(pipe: Any, data: str | Path, cfg: QualityConfig, evaluator: Any 
     timings["evaluator_s"] = time.time() - t0
     bar.close()
     probes, realism = _label_tables(cfg, real, records)
+    for lab in cfg.labels:
+        recs = [r["passed"] for r in at_default if r["label"] == lab]
+        probes[lab]["default_length_pass_rate"] = float(np.mean(recs)) if recs else None
+    summary = _summary(probes, realism, records, control, ev)
+    summary["default_length_frames"] = default_length if at_default else None
+    summary["prompt_pass_rate_default_length"] = (float(np.mean([r["passed"] for r in at_default]))
+                                                  if at_default else None)
     result = {
         "schema": SCHEMA,
         "checkpoint": pipe.meta.get("checkpoint", "random_init" if pipe.meta.get("random_init") else None),
@@ -537,9 +553,9 @@ def run_quality(pipe: Any, data: str | Path, cfg: QualityConfig, evaluator: Any 
         "settings": {"preset": cfg.preset, "steps": cfg.steps, "options": {k: repr(v) if not isinstance(
             v, (int, float, str, bool, type(None))) else v for k, v in cfg.options.items()}},
         "generation_settings": gen.settings_seen,
-        "summary": _summary(probes, realism, records, control, ev),
+        "summary": summary,
         "probes": probes, "realism": realism, "control": control, "evaluator": ev,
-        "samples": records,
+        "samples": records, "samples_default_length": at_default,
         "timing": {**{k: round(v, 1) for k, v in timings.items()}, "total_s": round(time.time() - t_start, 1),
                    "generated_samples": gen.samples,
                    "generation_s_per_sample": round(gen.seconds / max(gen.samples, 1), 3)},

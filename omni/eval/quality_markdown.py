@@ -74,6 +74,9 @@ def to_markdown(result: dict[str, Any], png: str | None = "quality.png") -> str:
     rows = [["prompt probes passed (all user-prompt samples)", _pct(s["prompt_pass_rate"]),
              f"real clips: {_pct(s['real_pass_rate_label_mean'])} (label mean)"],
             ["worst label", f"{worst[1]}: {_pct(worst[0])}" if worst else "–", ""],
+            *([[f"prompt probes passed at the studio's default length ({s['default_length_frames']} frames)",
+                _pct(s["prompt_pass_rate_default_length"]), "every label at that length"]]
+              if s.get("prompt_pass_rate_default_length") is not None else []),
             ["labels whose mean acceleration is within 1.3× of real (either way)",
              f"{s['labels_within_1_3x_real_accel']} of {s.get('labels_compared', len(result['realism']))}",
              f"median ratio generated / real {_num(s['accel_ratio_median'])}×"],
@@ -107,8 +110,10 @@ def to_markdown(result: dict[str, Any], png: str | None = "quality.png") -> str:
         fails = "; ".join(f"{c} ({n})" for c, n in p["most_failed"]) or "–"
         rows.append([lab, p["summary"], f"{_pct(p['real_pass_rate'])} ({p['num_real']} {p['real_split'] or ''})",
                      "/".join(_pct(adv.get(k)) for k in ("noise", "jitter", "frozen_start", "frozen_middle")),
-                     f"**{_pct(p['generated_pass_rate'])}** ({p['num_generated']})", fails])
-    lines += _table(["label", "probe", "real", "noise/jitter/frozen", "generated", "most failed criteria"], rows)
+                     f"**{_pct(p['generated_pass_rate'])}** ({p['num_generated']})",
+                     _pct(p.get("default_length_pass_rate")), fails])
+    lines += _table(["label", "probe", "real", "noise/jitter/frozen", "generated", "at default length",
+                     "most failed criteria"], rows)
     lines += ["", "Criteria per probe (all must hold; features in `omni/eval/probes.py`):", ""]
     for lab, p in result["probes"].items():
         lines.append(f"- `{lab}`: " + ", ".join(f"`{c}`" for c in p["criteria"]))

@@ -17,6 +17,9 @@ MAX_FRAMES: int = 196
 MIN_FRAMES: int = 24
 """Shortest motion we build, train on and generate (1.2 s)."""
 
+DEFAULT_SECONDS: float = 6.0
+"""The studio's default motion length (what a user who sets no length gets)."""
+
 NUM_JOINTS: int = 22
 FEATURE_DIM: int = 263
 
