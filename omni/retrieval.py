@@ -129,26 +129,32 @@ def stretch(joints: np.ndarray, frames: int) -> np.ndarray:
     return sample_frames(joints, np.linspace(0, len(joints) - 1, frames))
 
 
-def extend(joints: np.ndarray, frames: int) -> tuple[np.ndarray, str]:
+def extend(joints: np.ndarray, frames: int, rng: np.random.Generator | None = None) -> tuple[np.ndarray, str]:
     """A clip ``(T, 22, 3)`` shorter than ``frames``, brought to ``frames`` frames, and how:
-    time-stretched when at most ``MAX_STRETCH`` times shorter, else looped (:func:`loop_clip`).
-    Stretching a 77-frame run over a 197-frame window played it 2.6x slower, and the model made
-    a 0.5 m/s jog of it (the run probe asks 1.3 m/s)."""
+    time-stretched when at most ``MAX_STRETCH`` times shorter, else looped (:func:`loop_clip`),
+    starting at a random point of the loop when ``rng`` is given (two samples of one prompt
+    then differ in phase, not only in noise). Stretching a 77-frame run over a 197-frame
+    window played it 2.6x slower, and the model made a 0.5 m/s jog of it (the run probe asks
+    1.3 m/s)."""
     if len(joints) * MAX_STRETCH >= frames:
         return stretch(joints, frames), f"stretched {len(joints)} -> {frames} frames"
-    out, (a, b) = loop_clip(joints, frames)
-    return out, f"looped {len(joints)} -> {frames} frames (frames {a}..{b})"
+    out, (a, b), skip = loop_clip(joints, frames, rng)
+    return out, f"looped {len(joints)} -> {frames} frames (frames {a}..{b}, from frame {skip})"
 
 
-def loop_clip(joints: np.ndarray, frames: int) -> tuple[np.ndarray, tuple[int, int]]:
-    """``joints`` ``(T, 22, 3)`` played on to ``frames`` frames at its own pace, and its loop
-    frames ``(a, b)``: the clip runs to frame b, then again from frame a + 1 to b, and so on,
+def loop_clip(joints: np.ndarray, frames: int, rng: np.random.Generator | None = None
+              ) -> tuple[np.ndarray, tuple[int, int], int]:
+    """``joints`` ``(T, 22, 3)`` played on to ``frames`` frames at its own pace, its loop frames
+    ``(a, b)`` and the frame it starts from (random in ``[0, b − a)`` with ``rng``, else 0): the
+    clip runs to frame b, then again from frame a + 1 to b, and so on,
     each repeat turned and moved so that its frame a stands where the last frame b stood.
     (a, b) is the pair (a in the first third, b − a ≥ max(``LOOP_MIN_FRAMES``, T / 2)) whose
     poses and velocities relative to the pelvis and its facing match best; what remains of the
     pose difference at a seam fades out over the repeat's first ``LOOP_BLEND`` frames."""
     j = np.asarray(joints, dtype=np.float64)
     n = len(j)
+    if n < 3:
+        raise ValueError(f"loop_clip: a clip of {n} frames cannot loop (3 at least)")
     yaw = facing_yaw(j)                                              # (T,)
     root = j[:, 0] * np.array([1.0, 0.0, 1.0])                      # pelvis on the floor plane
     pose = rotate_yaw(j - root[:, None], -yaw)                       # (T, 22, 3) facing +z
@@ -166,9 +172,10 @@ def loop_clip(joints: np.ndarray, frames: int) -> tuple[np.ndarray, tuple[int, i
             best, pair = float(cost[i]), (a, int(bs[i]))
     a, b = pair
     out = [j[:b + 1]]
-    turn, shift = 0.0, np.zeros(3)          # the current repeat's placement: rotate by turn, then shift
+    skip = int(rng.integers(0, b - a)) if rng is not None else 0
+    turn = 0.0                              # the current repeat's turn about its frame a
     total = b + 1
-    while total < frames:
+    while total < frames + skip:
         # place clip frame a where the output's last frame stands (the pelvis and its facing)
         last = out[-1][-1]
         turn = yaw[b] - yaw[a] + turn
@@ -179,7 +186,7 @@ def loop_clip(joints: np.ndarray, frames: int) -> tuple[np.ndarray, tuple[int, i
         fade = np.clip(1.0 - np.arange(1, b - a + 1) / LOOP_BLEND, 0.0, 1.0)[:, None, None]
         out.append(seg[1:] + fade * delta)
         total += b - a
-    return np.concatenate(out)[:frames], pair
+    return np.concatenate(out)[skip:skip + frames], pair, skip
 
 
 class RetrievalBank:
@@ -540,7 +547,7 @@ class RetrievalBank:
         if len(joints) >= length + 1:
             a = int(rng.integers(0, len(joints) - length)) if start.frame is None else start.frame
             return joints[a:a + length + 1], f"frames {a}..{a + length}"
-        return extend(joints, length + 1)
+        return extend(joints, length + 1, rng)
 
     def query(self, text_emb: torch.Tensor, k: int = 8, min_length: int = 0, margin: float = 0.05) -> list[Match]:
         """The ``k`` best (clip, mirror) pairs for a pooled text embedding ``[D]`` by caption

@@ -120,7 +120,8 @@ def test_a_route_that_mostly_stands_is_not_walked():
 def test_a_short_clip_loops_at_its_own_pace():
     """omni.retrieval.extend: a 70-frame run (2.5 m/s) brought to 197 frames loops at its pace
     (stretched, it would play at 0.9 m/s) with no jump at the seams and its feet still planted
-    as often; a clip at most MAX_STRETCH shorter is time-stretched."""
+    as often, from a random point of the loop when given a generator; a clip at most
+    MAX_STRETCH shorter is time-stretched."""
     from omni.retrieval import MAX_STRETCH, extend
 
     run = walking_clip(70, 2.5, period=8)
@@ -131,5 +132,10 @@ def test_a_short_clip_loops_at_its_own_pace():
     travel = np.linalg.norm(np.diff(out, axis=0), axis=-1).max()
     assert travel <= np.linalg.norm(np.diff(run, axis=0), axis=-1).max() + 0.01
     assert planted_share(out) == pytest.approx(planted_share(run), abs=0.1)
+    # a random point of the loop to start from: another phase, the same pace
+    other, how = extend(run, 197, np.random.default_rng(3))
+    skip = int(how.rsplit("from frame ", 1)[1].rstrip(")"))
+    assert skip > 0 and np.allclose(other[0, 1:] - other[0, :1], out[skip, 1:] - out[skip, :1], atol=1e-6)
+    assert np.linalg.norm(np.diff(other[:, 0, [0, 2]], axis=0), axis=-1).mean() * sk.FPS == pytest.approx(2.5, rel=0.05)
     near, how = extend(walking_clip(160), int(160 * MAX_STRETCH))
     assert how.startswith("stretched") and len(near) == int(160 * MAX_STRETCH)
