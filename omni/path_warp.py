@@ -49,19 +49,19 @@ def pelvis_path(target: np.ndarray, mask: np.ndarray, length: int) -> np.ndarray
         return None
     # A route that mostly stands (walk up to a chair, then sit for seconds) is a place to be, not
     # a way to walk: no walk is laid onto it (measured: its pace picked a dance for the approach).
-    moving = np.linalg.norm(np.diff(_lowpass(path), axis=0), axis=-1) > _STILL_M_PER_FRAME
+    moving = np.linalg.norm(np.diff(smooth_track(path), axis=0), axis=-1) > _STILL_M_PER_FRAME
     return path if moving.mean() >= MIN_MOVING_SHARE else None
 
 
 def arc_length(xz: np.ndarray) -> np.ndarray:
     """Cumulative distance along a lightly smoothed track ``(T, 2)`` → ``(T,)``, 0 at frame 0."""
-    step = np.linalg.norm(np.diff(_lowpass(xz), axis=0), axis=-1)
+    step = np.linalg.norm(np.diff(smooth_track(xz), axis=0), axis=-1)
     return np.r_[0.0, np.cumsum(step)]
 
 
 def track_speed(xz: np.ndarray) -> np.ndarray:
     """Per-frame speed ``(T − 1,)`` (metres per frame) of a low-passed track ``(T, 2)``."""
-    return np.linalg.norm(np.diff(_lowpass(xz), axis=0), axis=-1)
+    return np.linalg.norm(np.diff(smooth_track(xz), axis=0), axis=-1)
 
 
 def speed_mismatch(clip_xz: np.ndarray, path: np.ndarray, stride: int = 4) -> tuple[float, int]:
@@ -116,12 +116,12 @@ def warp_onto_path(clip: np.ndarray, start: int, path: np.ndarray, frames: int) 
         u[t] = min(u[t - 1] + rate, len(clip) - 1)
     pose = sample_frames(clip, u)                                               # (frames, 22, 3)
     # Heading change that turns the clip's direction of travel onto the path's.
-    clip_dir = _direction(_lowpass(pose[:, 0, [0, 2]]))
-    path_dir = _direction(_lowpass(path))
+    clip_dir = _direction(smooth_track(pose[:, 0, [0, 2]]))
+    path_dir = _direction(smooth_track(path))
     turn = np.zeros(frames)
     turn[:span + 1] = np.unwrap(path_dir - clip_dir[:span + 1])
     turn[span + 1:] = turn[span]
-    turn = _lowpass(turn[:, None], _TURN_SMOOTH_FRAMES)[:, 0]        # no whip of the feet round the pelvis
+    turn = smooth_track(turn[:, None], _TURN_SMOOTH_FRAMES)[:, 0]        # no whip of the feet round the pelvis
     ease = np.clip(np.arange(frames) / TURN_IN_FRAMES, 0.0, 1.0)
     turn *= ease * ease * (3 - 2 * ease)                                 # smoothstep: 0 at frame 0
     # Rebuild: the clip's pose about its pelvis, turned, on the path (then the clip's own steps).
@@ -154,7 +154,7 @@ def sample_frames(clip: np.ndarray, u: np.ndarray) -> np.ndarray:
     return (1 - w) * clip[lo] + w * clip[hi]
 
 
-def _lowpass(track: np.ndarray, sigma: float = _SMOOTH_FRAMES) -> np.ndarray:
+def smooth_track(track: np.ndarray, sigma: float = _SMOOTH_FRAMES) -> np.ndarray:
     """Gaussian low-pass (σ frames) of ``(T, D)`` along time. The ends are padded by point
     reflection, which keeps a steady pace steady up to the last frame (a renormalised edge
     would slow it down there)."""

@@ -69,6 +69,24 @@ def test_a_frame_shows_the_skeleton_targets_and_trail() -> None:
     assert not np.array_equal(frames[0], frames[1])
 
 
+def test_the_camera_follows_a_long_run() -> None:
+    """A 24 m run: the camera follows the pelvis, so the figure stays as large as in a short
+    take (a fixed camera shrank it to a few pixels) and in the picture, start to end."""
+    T = 196
+    short = _motion(T)
+    run = short.copy()
+    run[..., 2] += np.linspace(0.0, 24.0, T)[:, None]                 # 2.5 m/s forward
+
+    def body_rows(frame: np.ndarray) -> int:
+        ys = np.flatnonzero((np.abs(frame.astype(int) - (66, 140, 242)).sum(-1) < 60).any(1))   # the left side
+        return int(ys.max() - ys.min()) if len(ys) else 0
+
+    still = list(render_frames(short, width=320, height=240))
+    moving = list(render_frames(run, width=320, height=240))
+    for t in (0, T // 2, T - 1):
+        assert body_rows(moving[t]) > 0.6 * body_rows(still[t]) > 0, t
+
+
 def test_bad_input_names_the_field(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="joints must have shape"):
         write_mp4(tmp_path / "a.mp4", np.zeros((10, 21, 3)))

@@ -34,6 +34,9 @@ _AZIMUTH_DEG = 35.0           # camera to the front-right of the start pose (Hum
 _ELEVATION_DEG = 22.0
 _GRID_STEP_M = 0.5
 _PULSE_FRAMES = 4             # a target is drawn filled this many frames around its keyframe (as the GLB)
+_TRACK_SPAN_M = 4.0           # a take whose pelvis ranges farther is followed by the camera ...
+_TRACK_VIEW_M = 1.5           # ... which frames the body with this much floor around its pelvis
+_TRACK_SMOOTH_FRAMES = 20.0   # ... and glides after the pelvis smoothed over this many frames (σ)
 _COLORS = {                   # RGB, the studio's dark theme and the GLB's materials
     "background": (15, 23, 41), "grid": (58, 68, 88), "shadow": (9, 14, 26),
     "center": (242, 196, 77), "left": (66, 140, 242), "right": (237, 84, 84), "target": (51, 217, 115),
@@ -104,6 +107,32 @@ def _fit_camera(points: np.ndarray, width: int, height: int, azimuth: float) -> 
     return _Camera(centre - forward * dist, right, up, forward, float(focal), (width / 2, height / 2))
 
 
+def _cameras(joints: np.ndarray, key_pos: np.ndarray, width: int, height: int) -> list[_Camera]:
+    """One camera for the whole take ``joints (T, 22, 3)`` (and its targets ``(K, 3)``), or
+    one per frame following the pelvis when the take ranges farther than ``_TRACK_SPAN_M``: a
+    fixed camera had to back off so far for a 24 m run that the figure shrank to a few pixels.
+    The follower keeps the fixed camera's view direction (across the travel), sized for the
+    body within ``_TRACK_VIEW_M`` of its pelvis, and glides after the pelvis smoothed over
+    about a second."""
+    pelvis = joints[:, 0]
+    azimuth = _camera_azimuth(pelvis)
+    if np.ptp(pelvis[:, [0, 2]], axis=0).max() <= _TRACK_SPAN_M:
+        body = np.concatenate([joints.reshape(-1, 3), key_pos])
+        ground = body.copy()
+        ground[:, 1] = 0.0
+        return [_fit_camera(np.concatenate([body, ground]), width, height, azimuth)]
+    from omni.path_warp import smooth_track
+
+    follow = smooth_track(pelvis, _TRACK_SMOOTH_FRAMES)     # ends padded by point reflection: no lag
+    follow[:, 1] = 0.0
+    rel = (joints - follow[:, None]).reshape(-1, 3)
+    box = np.array([[x, 0.0, z] for x in (-_TRACK_VIEW_M, _TRACK_VIEW_M) for z in (-_TRACK_VIEW_M, _TRACK_VIEW_M)])
+    ground = rel.copy()
+    ground[:, 1] = 0.0
+    cam = _fit_camera(np.concatenate([rel, ground, box]), width, height, azimuth)
+    return [_Camera(cam.eye + f, cam.right, cam.up, cam.forward, cam.focal, cam.centre) for f in follow]
+
+
 def _font(size: int) -> ImageFont.ImageFont:
     try:
         return ImageFont.load_default(size=size)
@@ -143,55 +172,62 @@ def render_frames(joints: np.ndarray, target: np.ndarray | None = None, target_m
     hi = np.ceil((foot.max(0) + 0.75) / _GRID_STEP_M) * _GRID_STEP_M
     # The camera frames the body and the targets (the grid may run off the picture), and the
     # floor under the body, so the figure is as large as a fixed camera allows.
-    body = np.concatenate([joints.reshape(-1, 3), key_pos])
-    ground = body.copy()
-    ground[:, 1] = 0.0
-    cam = _fit_camera(np.concatenate([body, ground]), W, H, _camera_azimuth(joints[:, 0].astype(np.float64)))
+    cams = _cameras(joints.astype(np.float64), key_pos, W, H)
 
-    # Everything static is drawn once: background, grid, target rings.
-    base = Image.new("RGB", (W, H), _COLORS["background"])
-    draw = ImageDraw.Draw(base)
-    for x in np.arange(lo[0], hi[0] + 1e-6, _GRID_STEP_M):
-        (a, b), _ = cam.project(np.array([[x, 0.0, lo[1]], [x, 0.0, hi[1]]]))
-        draw.line([tuple(a), tuple(b)], fill=_COLORS["grid"], width=_SS)
-    for z in np.arange(lo[1], hi[1] + 1e-6, _GRID_STEP_M):
-        (a, b), _ = cam.project(np.array([[lo[0], 0.0, z], [hi[0], 0.0, z]]))
-        draw.line([tuple(a), tuple(b)], fill=_COLORS["grid"], width=_SS)
-    key_px, key_depth = cam.project(key_pos) if len(key_pos) else (np.zeros((0, 2)), np.zeros(0))
-    key_r = cam.focal * 0.055 / np.maximum(key_depth, 1e-3)        # the GLB's 5.5 cm marker, in pixels
-    for (u, v), r in zip(key_px, key_r):
-        draw.ellipse([u - r, v - r, u + r, v + r], outline=_COLORS["target"], width=2 * _SS)
+    def backdrop(cam: _Camera) -> tuple[Image.Image, np.ndarray, np.ndarray]:
+        """Background, grid and target rings seen by ``cam``; the targets' pixels and radii."""
+        img = Image.new("RGB", (W, H), _COLORS["background"])
+        draw = ImageDraw.Draw(img)
+        for x in np.arange(lo[0], hi[0] + 1e-6, _GRID_STEP_M):
+            (a, b), _ = cam.project(np.array([[x, 0.0, lo[1]], [x, 0.0, hi[1]]]))
+            draw.line([tuple(a), tuple(b)], fill=_COLORS["grid"], width=_SS)
+        for z in np.arange(lo[1], hi[1] + 1e-6, _GRID_STEP_M):
+            (a, b), _ = cam.project(np.array([[lo[0], 0.0, z], [hi[0], 0.0, z]]))
+            draw.line([tuple(a), tuple(b)], fill=_COLORS["grid"], width=_SS)
+        k_px, k_depth = cam.project(key_pos) if len(key_pos) else (np.zeros((0, 2)), np.zeros(0))
+        k_r = cam.focal * 0.055 / np.maximum(k_depth, 1e-3)        # the GLB's 5.5 cm marker, in pixels
+        for (u, v), r in zip(k_px, k_r):
+            draw.ellipse([u - r, v - r, u + r, v + r], outline=_COLORS["target"], width=2 * _SS)
+        return img, k_px, k_r
 
-    px, depth = cam.project(joints.astype(np.float64))              # (T, 22, 2), (T, 22)
-    shadow = joints.astype(np.float64).copy()
+    # Everything static is drawn once (with a camera that follows the body, once per frame).
+    fixed = backdrop(cams[0]) if len(cams) == 1 else None
+    world = joints.astype(np.float64)
+    shadow = world.copy()
     shadow[..., 1] = 0.0
-    shadow_px, _ = cam.project(shadow)
     bones = [(PARENTS[c], c) for c in range(1, NUM_JOINTS)]
     bone_color = [_COLORS[side_of(JOINT_NAMES[c])] for _, c in bones]
     joint_color = [_COLORS[side_of(n)] for n in JOINT_NAMES]
-    bone_width = max(1, int(round(cam.focal * 0.03 / float(np.median(depth)))))   # ~3 cm thick
+    depth_all = np.concatenate([c.project(world[t])[1] for t, c in
+                                enumerate(cams if len(cams) > 1 else [cams[0]] * T)])
+    bone_width = max(1, int(round(cams[0].focal * 0.03 / float(np.median(depth_all)))))   # ~3 cm thick
     font = _font(16 * _SS)
 
     for t in range(T):
+        cam = cams[0] if fixed is not None else cams[t]
+        base, key_px, key_r = fixed if fixed is not None else backdrop(cam)
         img = base.copy()
         draw = ImageDraw.Draw(img)
+        px, depth = cam.project(world[t])                           # (22, 2), (22,)
+        shadow_px = cam.project(shadow[t])[0]
         for p, c in bones:
-            draw.line([tuple(shadow_px[t, p]), tuple(shadow_px[t, c])], fill=_COLORS["shadow"], width=bone_width)
+            draw.line([tuple(shadow_px[p]), tuple(shadow_px[c])], fill=_COLORS["shadow"], width=bone_width)
         for i, j in enumerate(trail_joints):
             if t > 0:
-                draw.line([tuple(q) for q in px[: t + 1, j]], fill=TRAIL_COLORS[i % len(TRAIL_COLORS)],
+                trail = cam.project(world[: t + 1, j])[0]
+                draw.line([tuple(q) for q in trail], fill=TRAIL_COLORS[i % len(TRAIL_COLORS)],
                           width=max(2 * _SS, bone_width * 2 // 3), joint="curve")
         for (u, v), r, (f, _) in zip(key_px, key_r, keys):
             if abs(t - f) <= _PULSE_FRAMES:
                 draw.ellipse([u - r, v - r, u + r, v + r], fill=_COLORS["target"])
         # Far bones first, so the near side of the body is drawn over the far side.
-        order = np.argsort([-(depth[t, p] + depth[t, c]) for p, c in bones])
+        order = np.argsort([-(depth[p] + depth[c]) for p, c in bones])
         for k in order:
             p, c = bones[k]
-            draw.line([tuple(px[t, p]), tuple(px[t, c])], fill=bone_color[k], width=bone_width)
+            draw.line([tuple(px[p]), tuple(px[c])], fill=bone_color[k], width=bone_width)
         r = bone_width * 0.75
-        for j in np.argsort(-depth[t]):
-            u, v = px[t, j]
+        for j in np.argsort(-depth):
+            u, v = px[j]
             draw.ellipse([u - r, v - r, u + r, v + r], fill=joint_color[j])
         # A target's ring again on top while it applies: a met target sits on its joint and the
         # body would hide it otherwise.
