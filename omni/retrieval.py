@@ -547,7 +547,8 @@ class RetrievalBank:
         if len(joints) >= length + 1:
             a = int(rng.integers(0, len(joints) - length)) if start.frame is None else start.frame
             return joints[a:a + length + 1], f"frames {a}..{a + length}"
-        return extend(joints, length + 1, rng)
+        # a controlled start (frame -1) was fitted from the loop's first frame: keep it there
+        return extend(joints, length + 1, rng if start.frame is None else None)
 
     def query(self, text_emb: torch.Tensor, k: int = 8, min_length: int = 0, margin: float = 0.05) -> list[Match]:
         """The ``k`` best (clip, mirror) pairs for a pooled text embedding ``[D]`` by caption

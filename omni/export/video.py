@@ -171,8 +171,9 @@ def render_frames(joints: np.ndarray, target: np.ndarray | None = None, target_m
     lo = np.floor((foot.min(0) - 0.75) / _GRID_STEP_M) * _GRID_STEP_M
     hi = np.ceil((foot.max(0) + 0.75) / _GRID_STEP_M) * _GRID_STEP_M
     # The camera frames the body and the targets (the grid may run off the picture), and the
-    # floor under the body, so the figure is as large as a fixed camera allows.
+    # floor under the body, so the figure is as large as a fixed camera allows (or follows it).
     cams = _cameras(joints.astype(np.float64), key_pos, W, H)
+    camera_at = (lambda t: cams[0]) if len(cams) == 1 else (lambda t: cams[t])
 
     def backdrop(cam: _Camera) -> tuple[Image.Image, np.ndarray, np.ndarray]:
         """Background, grid and target rings seen by ``cam``; the targets' pixels and radii."""
@@ -198,14 +199,13 @@ def render_frames(joints: np.ndarray, target: np.ndarray | None = None, target_m
     bones = [(PARENTS[c], c) for c in range(1, NUM_JOINTS)]
     bone_color = [_COLORS[side_of(JOINT_NAMES[c])] for _, c in bones]
     joint_color = [_COLORS[side_of(n)] for n in JOINT_NAMES]
-    depth_all = np.concatenate([c.project(world[t])[1] for t, c in
-                                enumerate(cams if len(cams) > 1 else [cams[0]] * T)])
-    bone_width = max(1, int(round(cams[0].focal * 0.03 / float(np.median(depth_all)))))   # ~3 cm thick
+    depth = np.concatenate([camera_at(t).project(world[t])[1] for t in range(T)])
+    bone_width = max(1, int(round(cams[0].focal * 0.03 / float(np.median(depth)))))   # ~3 cm thick
     font = _font(16 * _SS)
 
     for t in range(T):
-        cam = cams[0] if fixed is not None else cams[t]
-        base, key_px, key_r = fixed if fixed is not None else backdrop(cam)
+        cam = camera_at(t)
+        base, key_px, key_r = fixed or backdrop(cam)
         img = base.copy()
         draw = ImageDraw.Draw(img)
         px, depth = cam.project(world[t])                           # (22, 2), (22,)
