@@ -120,6 +120,7 @@ MAX_STRETCH = 1.25   # a clip at most this much shorter than the window is time-
 LOOP_MIN_FRAMES = 16  # the shortest cycle a clip loops over
 LOOP_BLEND = 6        # frames over which a loop seam's pose difference fades out
 _LOOP_VEL_WEIGHT = 4.0  # velocity (m / frame) against pose (m) in the loop-point match
+GAIT_SPEED_M_S = 0.5  # a looped clip whose pelvis travels faster than this may start at any phase
 
 
 def stretch(joints: np.ndarray, frames: int) -> np.ndarray:
@@ -131,14 +132,17 @@ def stretch(joints: np.ndarray, frames: int) -> np.ndarray:
 
 def extend(joints: np.ndarray, frames: int, rng: np.random.Generator | None = None) -> tuple[np.ndarray, str]:
     """A clip ``(T, 22, 3)`` shorter than ``frames``, brought to ``frames`` frames, and how:
-    time-stretched when at most ``MAX_STRETCH`` times shorter, else looped (:func:`loop_clip`),
-    starting at a random point of the loop when ``rng`` is given (two samples of one prompt
-    then differ in phase, not only in noise). Stretching a 77-frame run over a 197-frame
+    time-stretched when at most ``MAX_STRETCH`` times shorter, else looped (:func:`loop_clip`).
+    A gait (pelvis faster than ``GAIT_SPEED_M_S`` on average) starts at a random point of its
+    loop when ``rng`` is given, so two samples of one run differ in phase, not only in noise;
+    any other clip starts where its action starts (from a random phase, a raised hand began
+    raised: the raise probes at 6 s fell to 25 %). Stretching a 77-frame run over a 197-frame
     window played it 2.6x slower, and the model made a 0.5 m/s jog of it (the run probe asks
     1.3 m/s)."""
     if len(joints) * MAX_STRETCH >= frames:
         return stretch(joints, frames), f"stretched {len(joints)} -> {frames} frames"
-    out, (a, b), skip = loop_clip(joints, frames, rng)
+    gait = np.linalg.norm(np.diff(joints[:, 0, [0, 2]], axis=0), axis=-1).mean() * sk.FPS > GAIT_SPEED_M_S
+    out, (a, b), skip = loop_clip(joints, frames, rng if gait else None)
     return out, f"looped {len(joints)} -> {frames} frames (frames {a}..{b}, from frame {skip})"
 
 

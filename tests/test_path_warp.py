@@ -120,8 +120,8 @@ def test_a_route_that_mostly_stands_is_not_walked():
 def test_a_short_clip_loops_at_its_own_pace():
     """omni.retrieval.extend: a 70-frame run (2.5 m/s) brought to 197 frames loops at its pace
     (stretched, it would play at 0.9 m/s) with no jump at the seams and its feet still planted
-    as often, from a random point of the loop when given a generator; a clip at most
-    MAX_STRETCH shorter is time-stretched."""
+    as often, from a random point of the loop when given a generator (a clip that stays in
+    place from its start); a clip at most MAX_STRETCH shorter is time-stretched."""
     from omni.retrieval import MAX_STRETCH, extend
 
     run = walking_clip(70, 2.5, period=8)
@@ -137,5 +137,7 @@ def test_a_short_clip_loops_at_its_own_pace():
     skip = int(how.rsplit("from frame ", 1)[1].rstrip(")"))
     assert skip > 0 and np.allclose(other[0, 1:] - other[0, :1], out[skip, 1:] - out[skip, :1], atol=1e-6)
     assert np.linalg.norm(np.diff(other[:, 0, [0, 2]], axis=0), axis=-1).mean() * sk.FPS == pytest.approx(2.5, rel=0.05)
+    # a clip that stays in place (a raised hand, a bow) starts where its action starts
+    assert extend(walking_clip(40, 0.0), 197, np.random.default_rng(3))[1].endswith("from frame 0)")
     near, how = extend(walking_clip(160), int(160 * MAX_STRETCH))
     assert how.startswith("stretched") and len(near) == int(160 * MAX_STRETCH)
