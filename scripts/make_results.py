@@ -116,7 +116,11 @@ def curve_section(d: dict) -> list[str]:
            "`.venv/bin/python benchmarks/training_curve.py --checkpoints omni/weights/default,runs/v2_history/step_* "
            "--base-steps 3759 --out docs/results/training_curve.json --png docs/results/training_curve.png` — x0 MSE "
            "of denoising the same validation clips at fixed noise levels, and from pure noise (`fast`, no retrieval) "
-           "the probe pass rate on user prompts of " + ", ".join(d["probe_labels"]) + ".", "",
+           "the probe pass rate on user prompts of " + ", ".join(d["probe_labels"]) + ". Runs are appended "
+           "(`--append`): each row was measured when its checkpoint was new, with that day's sampler, so the "
+           "sampling columns of neighbouring rows compare the models only where the code stayed the same (the "
+           "x0 MSE needs no sampler; the polish low-pass lowers the acceleration of every row from step 16,380 on).",
+           "",
            *_header("checkpoint", "steps", *(f"x0 MSE t={t}" for t in levels), "probes passed", "mean accel (m/s²)",
                     "skating")]
     for r in d["rows"]:
