@@ -122,8 +122,9 @@ class RuleGuidance:
     a lone wrist key next to them missed by 4-8 cm, measured.)
     polish_lowpass_hz: before the polish, the finished motion's root and joint features pass a
     zero-phase low-pass with this cutoff (:func:`spline_lowpass`; None = off, official). The
-    network leaves a frame-to-frame tremor in every joint, strongest above 5 Hz, where real
-    motion has almost no energy; a viewer sees it as jitter. The polish then re-meets the keys.
+    network leaves a millimetre frame-to-frame tremor in every joint, strongest above 5 Hz, where
+    real motion has almost no energy: it doubles the jerk and, now and then, kinks a wrist by a
+    few centimetres for one frame. The polish then re-meets the keys.
     polish_first_frame: before the low-pass, a first frame that kinks (:meth:`SpatialGuidance.
     straighten_first_frame`) is continued from frames 1 and 2 instead. False = off (official).
     """
