@@ -77,12 +77,9 @@ def test_readme_front_matter_is_a_gradio_space() -> None:
         assert fm.get(key), f"front matter: {key} is missing"
     assert fm["sdk"] == "gradio" and (ROOT / fm["app_file"]).is_file()
     assert len(fm["short_description"]) <= 60                      # the Hub's limit
-    # the Space runs the Gradio version the tests run, inside requirements.txt's range
-    major, minor, _ = (int(v) for v in fm["sdk_version"].split("."))
+    # the Space runs the Gradio version the tests run: requirements.txt pins exactly it
     spec = requirements("requirements.txt")["gradio"]
-    lo = re.search(r">=\s*([\d.]+)", spec).group(1).split(".")
-    hi = re.search(r"<\s*([\d.]+)", spec).group(1).split(".")
-    assert (int(lo[0]), int(lo[1])) <= (major, minor) < (int(hi[0]), 0), (fm["sdk_version"], spec)
+    assert spec.replace(" ", "") == f"=={fm['sdk_version']}", (fm["sdk_version"], spec)
     assert md.version("gradio") == fm["sdk_version"]
     assert fm["python_version"] == f"{sys.version_info.major}.{sys.version_info.minor}"
 
