@@ -130,7 +130,8 @@ def stretch(joints: np.ndarray, frames: int) -> np.ndarray:
     return sample_frames(joints, np.linspace(0, len(joints) - 1, frames))
 
 
-def extend(joints: np.ndarray, frames: int, rng: np.random.Generator | None = None) -> tuple[np.ndarray, str]:
+def extend(joints: np.ndarray, frames: int, rng: np.random.Generator | None = None,
+           pair: tuple[int, int] | None = None) -> tuple[np.ndarray, str]:
     """A clip ``(T, 22, 3)`` shorter than ``frames``, brought to ``frames`` frames, and how:
     time-stretched when at most ``MAX_STRETCH`` times shorter, else looped (:func:`loop_clip`).
     A gait (pelvis faster than ``GAIT_SPEED_M_S`` on average) starts at a random point of its
@@ -138,59 +139,62 @@ def extend(joints: np.ndarray, frames: int, rng: np.random.Generator | None = No
     any other clip starts where its action starts (from a random phase, a raised hand began
     raised: the raise probes at 6 s fell to 25 %). Stretching a 77-frame run over a 197-frame
     window played it 2.6x slower, and the model made a 0.5 m/s jog of it (the run probe asks
-    1.3 m/s)."""
+    1.3 m/s). ``pair``: the clip's :func:`loop_points` when already known."""
     if len(joints) * MAX_STRETCH >= frames:
         return stretch(joints, frames), f"stretched {len(joints)} -> {frames} frames"
     gait = np.linalg.norm(np.diff(joints[:, 0, [0, 2]], axis=0), axis=-1).mean() * sk.FPS > GAIT_SPEED_M_S
-    out, (a, b), skip = loop_clip(joints, frames, rng if gait else None)
+    out, (a, b), skip = loop_clip(joints, frames, rng if gait else None, pair)
     return out, f"looped {len(joints)} -> {frames} frames (frames {a}..{b}, from frame {skip})"
 
 
-def loop_clip(joints: np.ndarray, frames: int, rng: np.random.Generator | None = None
-              ) -> tuple[np.ndarray, tuple[int, int], int]:
-    """``joints`` ``(T, 22, 3)`` played on to ``frames`` frames at its own pace, its loop frames
-    ``(a, b)`` and the frame it starts from (random in ``[0, b − a)`` with ``rng``, else 0): the
-    clip runs to frame b, then again from frame a + 1 to b, and so on,
-    each repeat turned and moved so that its frame a stands where the last frame b stood.
-    (a, b) is the pair (a in the first third, b − a ≥ max(``LOOP_MIN_FRAMES``, T / 2)) whose
-    poses and velocities relative to the pelvis and its facing match best; what remains of the
-    pose difference at a seam fades out over the repeat's first ``LOOP_BLEND`` frames."""
+def loop_points(joints: np.ndarray) -> tuple[int, int]:
+    """The loop frames ``(a, b)`` of a clip ``(T, 22, 3)`` (:func:`loop_clip`): a in the first
+    third, b − a ≥ max(``LOOP_MIN_FRAMES``, T / 2), whose poses and velocities relative to the
+    pelvis and its facing match best. A mirrored clip has the same ones."""
     j = np.asarray(joints, dtype=np.float64)
     n = len(j)
     if n < 3:
         raise ValueError(f"loop_clip: a clip of {n} frames cannot loop (3 at least)")
     yaw = facing_yaw(j)                                              # (T,)
-    root = j[:, 0] * np.array([1.0, 0.0, 1.0])                      # pelvis on the floor plane
-    pose = rotate_yaw(j - root[:, None], -yaw)                       # (T, 22, 3) facing +z
+    pose = rotate_yaw(j - j[:, :1] * np.array([1.0, 0.0, 1.0]), -yaw)   # (T, 22, 3) facing +z
     vel = rotate_yaw(np.diff(j, axis=0), -yaw[:-1])                  # (T-1, 22, 3)
     gap = max(LOOP_MIN_FRAMES, n // 2)
-    best, pair = np.inf, (0, n - 2)
-    for a in range(max(1, n // 3)):
-        bs = np.arange(a + gap, n - 1)
-        if len(bs) == 0:
-            break
-        cost = (np.linalg.norm(pose[bs] - pose[a], axis=-1).mean(-1)
-                + _LOOP_VEL_WEIGHT * np.linalg.norm(vel[bs] - vel[a], axis=-1).mean(-1))
-        i = int(np.argmin(cost))
-        if cost[i] < best:
-            best, pair = float(cost[i]), (a, int(bs[i]))
-    a, b = pair
+    a = np.arange(max(1, n // 3))[:, None]                           # (A, 1)
+    b = np.arange(n - 1)[None]                                       # (1, T-1)
+    cost = (np.linalg.norm(pose[b] - pose[a], axis=-1).mean(-1)
+            + _LOOP_VEL_WEIGHT * np.linalg.norm(vel[b] - vel[a], axis=-1).mean(-1))    # (A, T-1)
+    cost = np.where(b >= a + gap, cost, np.inf)
+    if not np.isfinite(cost).any():
+        return 0, n - 2
+    i, k = np.unravel_index(int(np.argmin(cost)), cost.shape)
+    return int(i), int(k)
+
+
+def loop_clip(joints: np.ndarray, frames: int, rng: np.random.Generator | None = None,
+              pair: tuple[int, int] | None = None) -> tuple[np.ndarray, tuple[int, int], int]:
+    """``joints`` ``(T, 22, 3)`` played on to ``frames`` frames at its own pace, its loop frames
+    ``(a, b)`` (:func:`loop_points`, or ``pair``) and the frame it starts from (random in
+    ``[0, b − a)`` with ``rng``, else 0): the clip runs to frame b, then again from frame a + 1
+    to b, and so on, each repeat turned and moved so that its frame a stands where the last
+    frame b stood; what remains of the pose difference at a seam fades out over the repeat's
+    first ``LOOP_BLEND`` frames."""
+    j = np.asarray(joints, dtype=np.float64)
+    a, b = loop_points(j) if pair is None else pair
+    yaw = facing_yaw(j[[a, b]])
+    root = j[a, 0] * np.array([1.0, 0.0, 1.0])
     out = [j[:b + 1]]
     skip = int(rng.integers(0, b - a)) if rng is not None else 0
     turn = 0.0                              # the current repeat's turn about its frame a
     total = b + 1
+    fade = np.clip(1.0 - np.arange(1, b - a + 1) / LOOP_BLEND, 0.0, 1.0)[:, None, None]
     while total < frames + skip:
         # place clip frame a where the output's last frame stands (the pelvis and its facing)
         last = out[-1][-1]
-        turn = yaw[b] - yaw[a] + turn
-        here = rotate_yaw(j[a:b + 1] - root[a], np.full(b - a + 1, turn))
-        shift = last[0] * np.array([1.0, 0.0, 1.0])
-        seg = here + shift
-        delta = last - seg[0]                                      # the seam's pose difference
-        fade = np.clip(1.0 - np.arange(1, b - a + 1) / LOOP_BLEND, 0.0, 1.0)[:, None, None]
-        out.append(seg[1:] + fade * delta)
+        turn = yaw[1] - yaw[0] + turn
+        seg = rotate_yaw(j[a:b + 1] - root, np.full(b - a + 1, turn)) + last[0] * np.array([1.0, 0.0, 1.0])
+        out.append(seg[1:] + fade * (last - seg[0]))                # the seam's pose difference fades
         total += b - a
-    return np.concatenate(out)[skip:skip + frames], pair, skip
+    return np.concatenate(out)[skip:skip + frames], (a, b), skip
 
 
 class RetrievalBank:
@@ -217,6 +221,7 @@ class RetrievalBank:
         self.text_encoder, self.fingerprint = text_encoder, fingerprint
         self._backwardness: np.ndarray | None = None
         self._pelvis_speed: list[np.ndarray] | None = None
+        self._loop_points: dict[int, tuple[int, int]] = {}   # per clip (a mirror loops at the same frames)
         given = [v is not None for v in (kinds, pair_kind, kind_weight, kind_bias)]
         if any(given) and not all(given):
             raise ValueError("retrieval bank: the kind classifier is incomplete")
@@ -436,7 +441,8 @@ class RetrievalBank:
                     keys = joints[starts[:, None] + f[None], j[None]]           # (W, K, 3)
                     first = joints[starts]                                       # (W, 22, 3)
                 else:
-                    window = extend(joints, length + 1)[0]
+                    loops = len(joints) * MAX_STRETCH < length + 1
+                    window = extend(joints, length + 1, pair=self.loop_points(int(c)) if loops else None)[0]
                     starts, floor = np.array([-1]), window[:, :, 1].min(keepdims=True).reshape(1)
                     keys, first = window[f, j][None], window[:1]
                 keys = keys.copy()
@@ -464,6 +470,12 @@ class RetrievalBank:
         for c in range(len(self)) if clips is None else clips:
             cost[c], start[c] = pace_mismatch(self._pelvis_speed[c], want)
         return cost, start
+
+    def loop_points(self, clip: int) -> tuple[int, int]:
+        """Clip ``clip``'s :func:`loop_points` (cached: control fits measure every short clip)."""
+        if clip not in self._loop_points:
+            self._loop_points[clip] = loop_points(self.joints(clip))
+        return self._loop_points[clip]
 
     def backwardness(self) -> np.ndarray:
         """``(clips,)`` how far each clip travels other than the way it faces, over its moving
@@ -552,7 +564,8 @@ class RetrievalBank:
             a = int(rng.integers(0, len(joints) - length)) if start.frame is None else start.frame
             return joints[a:a + length + 1], f"frames {a}..{a + length}"
         # a controlled start (frame -1) was fitted from the loop's first frame: keep it there
-        return extend(joints, length + 1, rng if start.frame is None else None)
+        return extend(joints, length + 1, rng if start.frame is None else None,
+                      self.loop_points(start.clip) if len(joints) * MAX_STRETCH < length + 1 else None)
 
     def query(self, text_emb: torch.Tensor, k: int = 8, min_length: int = 0, margin: float = 0.05) -> list[Match]:
         """The ``k`` best (clip, mirror) pairs for a pooled text embedding ``[D]`` by caption

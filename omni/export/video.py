@@ -199,8 +199,9 @@ def render_frames(joints: np.ndarray, target: np.ndarray | None = None, target_m
     bones = [(PARENTS[c], c) for c in range(1, NUM_JOINTS)]
     bone_color = [_COLORS[side_of(JOINT_NAMES[c])] for _, c in bones]
     joint_color = [_COLORS[side_of(n)] for n in JOINT_NAMES]
-    depth = np.concatenate([camera_at(t).project(world[t])[1] for t in range(T)])
-    bone_width = max(1, int(round(cams[0].focal * 0.03 / float(np.median(depth)))))   # ~3 cm thick
+    seen = [camera_at(t).project(world[t]) for t in range(T)]        # per frame: (22, 2) pixels, (22,) depth
+    px_all = np.stack([p for p, _ in seen])                           # (T, 22, 2)
+    bone_width = max(1, int(round(cams[0].focal * 0.03 / float(np.median([d for _, d in seen])))))   # ~3 cm thick
     font = _font(16 * _SS)
 
     for t in range(T):
@@ -208,13 +209,14 @@ def render_frames(joints: np.ndarray, target: np.ndarray | None = None, target_m
         base, key_px, key_r = fixed or backdrop(cam)
         img = base.copy()
         draw = ImageDraw.Draw(img)
-        px, depth = cam.project(world[t])                           # (22, 2), (22,)
+        px, depth = seen[t]
         shadow_px = cam.project(shadow[t])[0]
         for p, c in bones:
             draw.line([tuple(shadow_px[p]), tuple(shadow_px[c])], fill=_COLORS["shadow"], width=bone_width)
         for i, j in enumerate(trail_joints):
             if t > 0:
-                trail = cam.project(world[: t + 1, j])[0]
+                # a following camera sees the path walked so far from where it is now
+                trail = px_all[: t + 1, j] if fixed is not None else cam.project(world[: t + 1, j])[0]
                 draw.line([tuple(q) for q in trail], fill=TRAIL_COLORS[i % len(TRAIL_COLORS)],
                           width=max(2 * _SS, bone_width * 2 // 3), joint="curve")
         for (u, v), r, (f, _) in zip(key_px, key_r, keys):
