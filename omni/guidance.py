@@ -57,7 +57,8 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 import torch
 
-from omni.motion.representation import TARGET_BONE_LENGTHS, features_to_joints
+from omni.lbfgs import minimize
+from omni.motion.representation import TARGET_BONE_LENGTHS, ric_to_joints
 from omni.motion.skeleton import FOOT_CONTACT, FOOT_LEFT, FOOT_RIGHT, FPS, PARENTS
 
 __all__ = ["RuleGuidance", "OfficialGuidance", "PaperRuleGuidance", "AdamGuidance", "NormalizedGuidance",
@@ -66,7 +67,6 @@ __all__ = ["RuleGuidance", "OfficialGuidance", "PaperRuleGuidance", "AdamGuidanc
            "fill_short_gaps", "spline_lowpass"]
 
 RULES = ("official", "paper", "adam", "normalized", "lbfgs")
-LBFGS_CHUNK = 10  # L-BFGS iterations between tolerance checks
 GUIDED_FEATURES = 67  # features_to_joints reads only dims 0..66 (root + ric)
 ROOT_HEIGHT_FEATURE = 3  # HumanML3D: root angular velocity, x-z velocity, then the root height
 _CHILDREN = list(range(1, len(PARENTS)))
@@ -544,14 +544,16 @@ class SpatialGuidance:
 
     # ------------------------------------------------------------------ pieces
     def decode(self, mu: torch.Tensor) -> torch.Tensor:
-        """Normalised ``[B, T, 263]`` → joints ``[B, T, 22, 3]`` metres (differentiable)."""
+        """Normalised ``[B, T, 263]`` (or just features 0..66, ``[B, T, 67]``, the only ones the
+        decoder reads) → joints ``[B, T, 22, 3]`` metres (differentiable)."""
         key = (mu.device, mu.dtype)
         if key not in self._feature_stats:
-            self._feature_stats[key] = _stats_tensors(self.feature_norm, "feature_norm", mu.device, mu.dtype)
+            mean, std = _stats_tensors(self.feature_norm, "feature_norm", mu.device, mu.dtype)
+            self._feature_stats[key] = mean[:GUIDED_FEATURES], std[:GUIDED_FEATURES]
         mean, std = self._feature_stats[key]
         # No finiteness check in the hot loop: it forces a device sync per iteration, and a
         # non-finite μ would show up in the keyframe errors the sampler reports anyway.
-        return features_to_joints(mu * std + mean, check_finite=False)
+        return ric_to_joints(mu[..., :GUIDED_FEATURES] * std + mean)
 
     def targets_from_hint(self, hint: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """Normalised hint ``[B, T, 22, 3]`` → metres, zero where ``mask`` is False."""
@@ -682,8 +684,8 @@ class SpatialGuidance:
     def _lbfgs(self, mu: torch.Tensor, t: int, k: int, target: torch.Tensor, mask: torch.Tensor,
                frame_keep: torch.Tensor, reference: torch.Tensor | None,
                reference_samples: torch.Tensor | None) -> torch.Tensor:
-        """L-BFGS (strong-Wolfe line search) on Σ squared keyframe distances, in chunks of
-        ``LBFGS_CHUNK`` iterations so the tolerance can stop it. Each sample is its own problem
+        """L-BFGS (strong-Wolfe line search, :func:`omni.lbfgs.minimize`) on Σ squared keyframe
+        distances, stopped as soon as the worst error is within ``tol``. Each sample is its own problem
         (its own history, line search and early exit): one optimiser over the batch would make a
         sample depend on its batch-mates (measured: sample 0 changed with ``num_samples``).
         Samples without keyframes (and no constraint terms) are left as they are."""
@@ -723,8 +725,7 @@ class SpatialGuidance:
         base = mu[..., :GUIDED_FEATURES].detach()
         if cfg.despike_frames > 0:
             base = despike(base, mask, cfg.despike_frames, max(cfg.smooth_frames, 2 * cfg.despike_frames))
-        x = (warm.detach().clone() if warm is not None and warm.shape == base.shape
-             else torch.zeros_like(base)).requires_grad_(True)
+        x = warm.detach() if warm is not None and warm.shape == base.shape else torch.zeros_like(base)
         # Smooth at every step, the last ones included: measured, an unsmoothed final correction
         # teleports again (kick: 1.9 m second difference), since the model pulls each step's
         # smooth correction back towards its prior and the last step has to redo it.
@@ -741,19 +742,17 @@ class SpatialGuidance:
         if cfg.root_height_scale != 1.0 and not bool(mask[..., 0, 1].any()):
             keep = keep * root_height_share(cfg.root_height_scale, base)
 
-        def features(z: torch.Tensor) -> torch.Tensor:
+        def features(z: torch.Tensor) -> torch.Tensor:   # [1, T, 67]: all the decoder reads
             step = torch.bmm(smooth, z) if smooth is not None else z
-            return torch.cat([base + step * keep, rest], -1)
+            return base + step * keep
 
-        opt = torch.optim.LBFGS([x], lr=1.0, max_iter=LBFGS_CHUNK, history_size=10,
-                                line_search_fn="strong_wolfe", tolerance_grad=1e-10, tolerance_change=1e-14)
-        evals, worst = [0], [float("nan")]
+        worst: list[float] = []   # the largest keyframe / constraint error at each evaluation
 
-        def closure() -> torch.Tensor:
-            opt.zero_grad()
-            joints = self.decode(features(x))
+        def objective(z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            z = z.detach().requires_grad_(True)
+            joints = self.decode(features(z))
             dist = keyframe_errors(joints, target, mask)
-            worst[0] = float(dist.detach().max())
+            err = float(dist.detach().max())
             loss = (dist ** 2).sum()
             if bone_ref is not None:
                 loss = loss + (bone_w * (bone_lengths(joints) - bone_ref) ** 2).sum()
@@ -762,28 +761,22 @@ class SpatialGuidance:
             if self.extra_loss is not None:   # constraint hinges: their worst joins the early exit
                 extra, extra_worst = self.extra_loss(joints, True)
                 loss = loss + extra.sum()
-                worst[0] = max(worst[0], float(extra_worst.max()))
-            loss.backward()
-            evals[0] += 1
-            return loss
+                err = max(err, float(extra_worst.max()))
+            worst.append(err)
+            grad, = torch.autograd.grad(loss, z)
+            return loss.detach(), grad
 
         with torch.enable_grad():
-            closure()
-            before, done = worst[0], 0
-            while done < k and not (cfg.tol is not None and worst[0] <= cfg.tol):
-                opt.param_groups[0]["max_iter"] = min(LBFGS_CHUNK, k - done)
-                n_before = evals[0]
-                opt.step(closure)
-                done += opt.param_groups[0]["max_iter"]
-                if evals[0] - n_before <= 1:  # returned at once: gradient / change tolerance met
-                    break
+            x, evals = minimize(objective, x, k, stop=lambda: cfg.tol is not None and worst[-1] <= cfg.tol,
+                                tolerance_grad=1e-10, tolerance_change=1e-14)
+        before = worst[0]
         with torch.no_grad():
-            out = features(x.detach())
+            out = torch.cat([features(x), rest], -1)
             joints_out = self.decode(out)
             after = float(keyframe_errors(joints_out, target, mask).max())
             if self.extra_loss is not None:
                 after = max(after, float(self.extra_loss(joints_out, True)[1].max()))
-        return out, evals[0], before, after, x.detach()
+        return out, evals, before, after, x
 
     def polish(self, x0: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
                frame_mask: torch.Tensor | None = None) -> torch.Tensor:
@@ -844,7 +837,6 @@ class SpatialGuidance:
         cfg = self.config
         rest = x0[..., GUIDED_FEATURES:].detach()
         base = x0[..., :GUIDED_FEATURES].detach()
-        x = torch.zeros_like(base, requires_grad=True)
         bones = torch.as_tensor(TARGET_BONE_LENGTHS[1:], dtype=base.dtype, device=base.device)
         # each bone's *relative* error, (ΔL / L)², scaled to keep the term's mean weight 1: in
         # metres a 6 cm spine bone weighed 1/20 of a thigh and stayed stretched (text-only bows,
@@ -859,12 +851,10 @@ class SpatialGuidance:
         planted = self.planted_feet(x0, mask)
         if planted is not None:
             planted = planted * (real[:, 1:] * real[:, :-1])
-        opt = torch.optim.LBFGS([x], lr=1.0, max_iter=cfg.polish_iters, history_size=10,
-                                line_search_fn="strong_wolfe", tolerance_grad=1e-10, tolerance_change=1e-14)
 
-        def closure() -> torch.Tensor:
-            opt.zero_grad()
-            joints = self.decode(torch.cat([base + x, rest], -1))
+        def objective(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            x = x.detach().requires_grad_(True)
+            joints = self.decode(base + x)
             loss = ((keyframe_errors(joints, target, mask) ** 2).sum()
                     + (real * bone_scale * (bone_lengths(joints) - bones) ** 2).sum() + cfg.polish_stay * (x ** 2).sum())
             if cfg.polish_accel > 0:
@@ -874,12 +864,13 @@ class SpatialGuidance:
                 loss = loss + self._contact_loss(joints, planted)
             if self.extra_loss is not None:   # the constraints hold after the polish too
                 loss = loss + self.extra_loss(joints, True)[0].sum()
-            loss.backward()
-            return loss
+            grad, = torch.autograd.grad(loss, x)
+            return loss.detach(), grad
 
         with torch.enable_grad():
-            opt.step(closure)
-        return torch.cat([base + x.detach(), rest], -1)
+            x, _ = minimize(objective, torch.zeros_like(base), cfg.polish_iters,
+                            max_evals=cfg.polish_iters * 5 // 4, tolerance_grad=1e-10, tolerance_change=1e-14)
+        return torch.cat([base + x, rest], -1)
 
     def _keys(self, target: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The keyframes guidance pulls: ``fill_gaps`` (L-BFGS) fills short holes in a path."""
