@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from omni.control import ControlSpec  # noqa: E402
 from omni.guidance import GUIDANCE_PRESETS, AdamGuidance, SpatialGuidance, keyframe_errors  # noqa: E402
-from omni.pipeline import GenerationCancelled, OmniControlPipeline  # noqa: E402
+from omni.pipeline import PRESETS, GenerationCancelled, OmniControlPipeline  # noqa: E402
 
 TEXT = "a person walks forward and waves with the right hand"
 
@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
             "|---|---|---|---|---|---|---|"]
     measured: list[dict] = []
     for preset in args.presets.split(","):
-        desc = {"fast": "DDPM 20", "default": "DDPM 50", "paper": "DDPM 1000"}[preset]
+        desc = f"{PRESETS[preset].sampler.upper()} {PRESETS[preset].steps}"
         guide = {"fast": "L-BFGS 3/100, tol 1 cm, spike-free", "default": "L-BFGS 5/100, tol 5 mm, spike-free",
                  "paper": "official 10/500"}[preset]
         if preset == "paper" and args.paper_steps:

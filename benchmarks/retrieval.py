@@ -10,7 +10,9 @@ acceleration relative to the real test clips of the same label, foot skating, bo
 diversity (mean pairwise distance between the samples of one prompt), and *novelty*: the mean
 per-joint distance between a sample and the bank clip window it started from (0 = a replay) —
 a retrieval start must make new motion, not copy the bank. Plus seconds per sample.
-``--lowpass-off s`` adds ``retrieval@s, low-pass off``: the preset without its polish low-pass.
+``--lowpass-off s`` adds ``retrieval@s, low-pass off``: the preset without its polish low-pass;
+``--samplers ddim20,…`` adds ``retrieval@s, DDIM 20`` rows (at ``--sampler-strengths``): the preset
+with another sampler / step count.
 
 ``kind_accuracy``: for every user prompt of every label (two picks each, seeds 0 and 1), the
 share whose retrieved clip is of the prompt's label, ranking by caption similarity plus the
@@ -81,6 +83,14 @@ def kind_accuracy(pipe, data: Path) -> dict:
     return out
 
 
+def parse_sampler(spec: str) -> tuple[str, int]:
+    """``ddim20`` -> ("ddim", 20)."""
+    for name in ("ddpm", "ddim"):
+        if spec.startswith(name) and spec[len(name):].isdigit():
+            return name, int(spec[len(name):])
+    raise SystemExit(f"--samplers: {spec!r} is not ddpmN or ddimN")
+
+
 def run(args: argparse.Namespace) -> dict:
     from omni.eval.probes import run_probe
     from omni.eval.prompts import USER_PROMPTS
@@ -97,6 +107,10 @@ def run(args: argparse.Namespace) -> dict:
     if args.lowpass_off is not None:
         settings.append((f"retrieval@{args.lowpass_off}, low-pass off", args.lowpass_off,
                          {"guidance_polish_lowpass_hz": None}))
+    for spec in filter(None, args.samplers.split(",")):
+        sampler, steps = parse_sampler(spec)
+        for s in args.sampler_strengths.split(","):
+            settings.append((f"retrieval@{s}, {sampler.upper()} {steps}", float(s), {"sampler": sampler, "steps": steps}))
     length = int(round(args.seconds * 20))
     rows = []
     for name, strength, extra in settings:
@@ -168,6 +182,9 @@ def main() -> None:
     ap.add_argument("--strengths", default="0.3,0.5,0.7")
     ap.add_argument("--lowpass-off", type=float, default=None, metavar="S",
                     help="also retrieval@S with the preset's polish low-pass switched off")
+    ap.add_argument("--samplers", default="", metavar="LIST",
+                    help="also rows with these samplers (e.g. ddim20,ddpm20) instead of the preset's")
+    ap.add_argument("--sampler-strengths", default="0.5", help="the strengths of the --samplers rows")
     ap.add_argument("--preset", default="default")
     ap.add_argument("--prompts", type=int, default=2, help="user prompts per label")
     ap.add_argument("--seeds", type=int, default=2, help="samples per prompt")
@@ -175,7 +192,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
-    report = run(args)
+    report = {"command": "python benchmarks/retrieval.py " + " ".join(sys.argv[1:]), **run(args)}
     for r in report["rows"]:
         print(f"{r['setting']:14s} probes {r['probe_pass']:.2f} (min {r['min_label_probe_pass']:.2f})  "
               f"acc within 1.3x real {r['acc_within_1.3x_share']:.2f}  skating {r['skating']:.3f}  "

@@ -356,7 +356,7 @@ GUIDANCE_PRESETS: dict[str, RuleGuidance] = {
     # τ = 20·max(Σ_t, 0.01)/V, frame-0 gradient zeroed, guiding μ_t, no early exit.
     "paper": OfficialGuidance(iters_early=10, iters_late=500, late_threshold=10, scale=20.0, min_variance=0.01,
                               zero_frame0=True, variable="mu", tol=None),
-    # Ours for ~50 respaced steps (chosen by measurement, benchmarks/bench_sampling.py and
+    # Ours for 20-50 respaced steps (chosen by measurement, benchmarks/bench_sampling.py and
     # benchmarks/control_quality.py): L-BFGS, 5 iterations per step, 100 on the last 2 steps, stop
     # at 5 mm; the correction is smooth over ±8 frames, keeps bones rigid near the keyframes and
     # removes the realism branch's one-frame kinks (no teleports).

@@ -11,7 +11,7 @@ does not apply.
 | preset  | sampler | steps | cfg | guidance | start |
 |---|---|---|---|---|---|
 | fast    | DDPM | 20   | 2.5 | L-BFGS, K 3 / 100 (last step), tol 1 cm, spike-free | auto |
-| default | DDPM | 50   | 2.5 | L-BFGS, K 5 / 100 (last 2 steps), tol 5 mm, spike-free | auto |
+| default | DDIM | 20   | 2.5 | L-BFGS, K 5 / 100 (last 2 steps), tol 5 mm, spike-free | auto |
 | paper   | DDPM | 1000 | 2.5 | the official rule exactly: K_e 10, K_l 500, T_s 10, τ = 20·max(Σ, 0.01)/V | noise |
 """
 from __future__ import annotations
@@ -178,6 +178,13 @@ def _apply(guidance: RuleGuidance, changes: dict[tuple[str, str], Any]) -> RuleG
 
 SAMPLING_PRESETS: dict[str, SamplingConfig] = {
     "fast": SamplingConfig(steps=20, guidance=GUIDANCE_PRESETS["fast"], init="auto"),
-    "default": SamplingConfig(steps=50, guidance=GUIDANCE_PRESETS["default"], init="auto"),
+    # DDIM 20 (from a retrieval start at 0.5: 10 network calls) instead of DDPM 50 (25 calls):
+    # every call damps what the undertrained network knows least (a retrieved high kick's foot
+    # 0.9 m up: 0.34 m after DDPM 50, 0.47 m after DDIM 20); side by side on all 22 labels x 4
+    # user prompts x 2 seeds, prompt probes 79 -> 85 %, acceleration ratio to real 1.005 -> 0.98,
+    # controls as met (benchmarks/control_quality.py ddpm50,ddim20; DDIM 10 lost the in-between's
+    # gait), half the time. From pure noise (no bank) it is a trade: probes 53 -> 59 %, labels
+    # within 1.3x of real acceleration 7 -> 3 of 22 (benchmarks/retrieval.py --samplers).
+    "default": SamplingConfig(steps=20, sampler="ddim", guidance=GUIDANCE_PRESETS["default"], init="auto"),
     "paper": SamplingConfig(steps=1000, guidance=GUIDANCE_PRESETS["paper"], init="noise"),
 }

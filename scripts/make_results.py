@@ -85,9 +85,11 @@ def control_section(d: dict) -> list[str]:
 
 
 def retrieval_section(d: dict) -> list[str]:
+    command = d.get("command") or (f"python benchmarks/retrieval.py --checkpoint omni/weights/default --preset "
+                                   f"{d['preset']} --prompts {d['prompts_per_label']} --seeds {d['seeds']} "
+                                   "--out docs/results/retrieval.json")
     out = ["## Retrieval-augmented start vs pure noise", "",
-           f"`.venv/bin/python benchmarks/retrieval.py --checkpoint omni/weights/default --preset {d['preset']} "
-           f"--prompts {d['prompts_per_label']} --seeds {d['seeds']} --out docs/results/retrieval.json` — hand-written "
+           f"`.venv/bin/{command}` — the preset's own sampler unless a row names another; hand-written "
            f"user prompts ({d['prompts_per_label']} per label × {d['seeds']} seeds, {d['seconds']} s each), no control. "
            "*novelty*: mean per-joint distance between a sample and the bank clip window it started from "
            "(0 would be a replay); *diversity*: mean pairwise distance between samples of one prompt.", "",

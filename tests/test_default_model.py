@@ -92,8 +92,9 @@ def test_shipped_model_variation_is_its_own_run(pipe):
 
 def test_shipped_model_walks_a_sketched_route(pipe):
     """Official demo 1 (a violinist's pelvis on a dense circle): the start is a real walk laid
-    onto the circle and, with route_legs, its legs stay a walk (the supporting foot changes sides)
-    while the network makes the body for the prompt; without them the legs glide round."""
+    onto the circle and, with route_legs, its legs stay a walk (the supporting foot changes sides
+    ~1.4 times a second) while the network makes the body for the prompt; without them the legs
+    step less and skate more (measured 1.23 / s with DDIM 20, 1.03 with DDPM 50's 25 calls)."""
     import json
     from pathlib import Path
 
@@ -103,5 +104,7 @@ def test_shipped_model_walks_a_sketched_route(pipe):
     walked = pipe.generate(data["prompt"], control=data["control"], seed=0, preset="default")
     glide = pipe.generate(data["prompt"], control=data["control"], seed=0, preset="default", route_legs=False)
     assert walked.settings["route_legs"] and walked.settings["retrieved"][0]["borrowed"]
-    assert contact_alternations_per_s(walked.joints[0]) > 1.0 > contact_alternations_per_s(glide.joints[0])
+    steps, fewer = (contact_alternations_per_s(r.joints[0]) for r in (walked, glide))
+    assert steps > 1.3 and steps > fewer + 0.1, (steps, fewer)
+    assert walked.metrics[0]["foot_skating_ratio"] < glide.metrics[0]["foot_skating_ratio"]
     assert walked.metrics[0]["mean_error_m"] < 0.05, walked.metrics[0]

@@ -28,7 +28,8 @@ def test_presets_are_typed_and_paper_is_the_official_method() -> None:
     for name in PRESETS:
         assert PRESETS[name].guidance is GUIDANCE_PRESETS[name], name
     assert type(PRESETS["default"].guidance) is type(PRESETS["fast"].guidance) is LbfgsGuidance
-    assert (PRESETS["default"].steps, PRESETS["fast"].steps) == (50, 20)
+    assert (PRESETS["default"].sampler, PRESETS["default"].steps) == ("ddim", 20)
+    assert (PRESETS["fast"].sampler, PRESETS["fast"].steps) == ("ddpm", 20)
 
 
 def test_a_config_refuses_what_its_rule_ignores() -> None:
@@ -54,7 +55,7 @@ def test_a_config_refuses_what_its_rule_ignores() -> None:
     for overrides, message in [
         ({"guidance_lr": 0.1}, "guidance_lr: the 'lbfgs' guidance rule does not read lr"),
         ({"guidance_strength": 5.0}, "guidance_strength: the 'lbfgs' guidance rule does not read scale"),
-        ({"eta": 0.5}, "eta: only the DDIM sampler reads it"),
+        ({"sampler": "ddpm", "eta": 0.5}, "eta: only the DDIM sampler reads it"),
         ({"init": "noise", "init_strength": 0.3}, "init_strength: only a retrieval start reads it"),
         ({"guidance": None, "guidance_tol": 0.01}, "guidance_tol: spatial guidance is disabled"),
         ({"guidance_rule": "adam"}, "guidance options"),     # the preset's smoothing is L-BFGS's own
