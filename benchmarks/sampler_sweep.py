@@ -5,7 +5,7 @@
 From pure noise (``init="noise"``, no control), one hand-written user prompt per label of
 benchmarks/training_curve.py's PROBE_LABELS, ``--seeds`` samples each: prompt-probe pass rate,
 mean joint acceleration (real clips ≈ 3.8 m/s²), foot skating and seconds per sample for DDPM
-with 20 / 50 / 100 steps, DDIM 50, and CFG 1.5 / 4 at DDPM 50.
+with 20 / 50 / 100 steps, DDIM 20 / 50, and CFG 1.5 / 4 at DDPM 50.
 """
 from __future__ import annotations
 
@@ -18,10 +18,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from training_curve import prompt_quality  # noqa: E402
 
+# each names its sampler: the default preset's own (DDIM since 2026-12-22) must not leak into a row
 SETTINGS = {
-    "ddpm20": {"steps": 20}, "ddpm50": {"steps": 50}, "ddpm100": {"steps": 100},
-    "ddim50": {"steps": 50, "sampler": "ddim"},
-    "ddpm50_cfg1.5": {"steps": 50, "cfg_scale": 1.5}, "ddpm50_cfg4": {"steps": 50, "cfg_scale": 4.0},
+    "ddpm20": {"steps": 20, "sampler": "ddpm"}, "ddpm50": {"steps": 50, "sampler": "ddpm"},
+    "ddpm100": {"steps": 100, "sampler": "ddpm"},
+    "ddim20": {"steps": 20, "sampler": "ddim"}, "ddim50": {"steps": 50, "sampler": "ddim"},
+    "ddpm50_cfg1.5": {"steps": 50, "sampler": "ddpm", "cfg_scale": 1.5},
+    "ddpm50_cfg4": {"steps": 50, "sampler": "ddpm", "cfg_scale": 4.0},
 }
 
 

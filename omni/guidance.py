@@ -362,7 +362,7 @@ GUIDANCE_PRESETS: dict[str, RuleGuidance] = {
     # removes the realism branch's one-frame kinks (no teleports).
     "default": LbfgsGuidance(iters_early=5, iters_late=100, late_threshold=2, zero_frame0=False, tol=0.005,
                              **SPIKE_FREE),
-    # Previews (~20 steps): L-BFGS, 3 iterations per step, up to 100 on the last 2 steps, stop at
+    # Previews (10-20 steps): L-BFGS, 3 iterations per step, up to 100 on the last 2 steps, stop at
     # 1 cm; spike-free as default. (100 on the last step only: the bench_sampling walk's keys
     # spiked 29 % of the time, 14 % with the last two, for 12 % more time.)
     "fast": LbfgsGuidance(iters_early=3, iters_late=100, late_threshold=2, zero_frame0=False, tol=0.01,

@@ -10,7 +10,7 @@ would ignore:
 
 | preset  | sampler | steps | cfg | guidance | start |
 |---|---|---|---|---|---|
-| fast    | DDPM    | 20    | 2.5 | ``GUIDANCE_PRESETS["fast"]``  (L-BFGS, tol 1 cm, spike-free) | auto |
+| fast    | DDIM    | 10    | 2.5 | ``GUIDANCE_PRESETS["fast"]``  (L-BFGS, tol 1 cm, spike-free) | auto |
 | default | DDIM    | 20    | 2.5 | ``GUIDANCE_PRESETS["default"]`` (L-BFGS, tol 5 mm, spike-free) | auto |
 | paper   | DDPM    | 1000  | 2.5 | ``GUIDANCE_PRESETS["paper"]`` (the official code exactly) | noise |
 

@@ -10,7 +10,7 @@ does not apply.
 
 | preset  | sampler | steps | cfg | guidance | start |
 |---|---|---|---|---|---|
-| fast    | DDPM | 20   | 2.5 | L-BFGS, K 3 / 100 (last step), tol 1 cm, spike-free | auto |
+| fast    | DDIM | 10   | 2.5 | L-BFGS, K 3 / 100 (last 2 steps), tol 1 cm, spike-free | auto |
 | default | DDIM | 20   | 2.5 | L-BFGS, K 5 / 100 (last 2 steps), tol 5 mm, spike-free | auto |
 | paper   | DDPM | 1000 | 2.5 | the official rule exactly: K_e 10, K_l 500, T_s 10, τ = 20·max(Σ, 0.01)/V | noise |
 """
@@ -177,7 +177,11 @@ def _apply(guidance: RuleGuidance, changes: dict[tuple[str, str], Any]) -> RuleG
 
 
 SAMPLING_PRESETS: dict[str, SamplingConfig] = {
-    "fast": SamplingConfig(steps=20, guidance=GUIDANCE_PRESETS["fast"], init="auto"),
+    # DDIM 10 (5 network calls from a retrieval start) instead of DDPM 20 (10), for the same
+    # reason as the default's DDIM: on 22 labels x 4 user prompts x 2 seeds, probes 81 -> 87 % (the
+    # kick 62 -> 100 %), ~25 % faster; keys as met, but the in-between's feet change sides less
+    # (0.59 -> 0.12 / s; benchmarks/control_quality.py fast_ddpm20,fast_ddim10).
+    "fast": SamplingConfig(steps=10, sampler="ddim", guidance=GUIDANCE_PRESETS["fast"], init="auto"),
     # DDIM 20 (from a retrieval start at 0.5: 10 network calls) instead of DDPM 50 (25 calls):
     # every call damps what the undertrained network knows least (a retrieved high kick's foot
     # 0.9 m up: 0.34 m after DDPM 50, 0.47 m after DDIM 20); side by side on all 22 labels x 4

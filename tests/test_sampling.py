@@ -29,7 +29,7 @@ def test_presets_are_typed_and_paper_is_the_official_method() -> None:
         assert PRESETS[name].guidance is GUIDANCE_PRESETS[name], name
     assert type(PRESETS["default"].guidance) is type(PRESETS["fast"].guidance) is LbfgsGuidance
     assert (PRESETS["default"].sampler, PRESETS["default"].steps) == ("ddim", 20)
-    assert (PRESETS["fast"].sampler, PRESETS["fast"].steps) == ("ddpm", 20)
+    assert (PRESETS["fast"].sampler, PRESETS["fast"].steps) == ("ddim", 10)
 
 
 def test_a_config_refuses_what_its_rule_ignores() -> None:
