@@ -6,7 +6,7 @@
     .venv/bin/python benchmarks/tradeoff.py ... --include-paper     # + 1000 steps and the paper preset
     .venv/bin/python benchmarks/tradeoff.py ... --device cuda       # unchanged on a GPU
 
-One sweep per knob, each varying one thing around the ``default`` preset (DDPM 50 steps,
+One sweep per knob, each varying one thing around the ``default`` preset (DDIM 20 steps,
 L-BFGS guidance K_e 5 / K_l 100 / T_s 2, tol 5 mm, spike-free): the number of denoising steps, K_e, K_l,
 T_s (respaced indices) and the update rule (official = the paper preset's guidance, paper = the
 rule as written in the paper, adam, lbfgs = ours). Accuracy is measured like Fig. 6 (pelvis,
@@ -45,7 +45,7 @@ SWEEPS: dict[str, tuple[str, list[Any]]] = {
     "T_s": ("guidance_late_threshold", [1, 2, 5, 10]),
     "rule": ("rule", list(RULES)),
 }
-QUICK_VALUES = {"steps": [10, 50], "K_e": [1, 5], "K_l": [10, 100], "T_s": [1, 5], "rule": ["official", "lbfgs"]}
+QUICK_VALUES = {"steps": [10, 20], "K_e": [1, 5], "K_l": [10, 100], "T_s": [1, 5], "rule": ["official", "lbfgs"]}
 HEADERS = ("Sweep", "Value", "s / 196-frame sample", "Avg. err (m) ↓", "Traj. err ↓", "Loc. err ↓", "Skate ↓",
            "s / sample (batched)", "N")
 
@@ -95,7 +95,7 @@ def seconds_196(gen: PipelineGenerator, control: tuple, repeats: int) -> float:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    from omni.pipeline import OmniControlPipeline
+    from omni.pipeline import PRESETS, OmniControlPipeline
 
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -113,6 +113,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     seconds_196(PipelineGenerator(pipe, "fast", 2), control, 1)  # warm-up: text encoder, allocator
     out: dict[str, Any] = {"machine": machine_info(pipe.device), "checkpoint": pipe.meta.get("checkpoint"),
                            "joint": args.joint, "density": args.density, "num_samples": n, "seed": args.seed,
+                           "default_sampler": f"{PRESETS['default'].sampler.upper()} {PRESETS['default'].steps}",
                            "rows": []}
     t0 = time.time()
     done: dict[str, dict[str, Any]] = {}
@@ -135,8 +136,9 @@ def to_markdown(out: dict[str, Any], png: str | None) -> str:
     lines = ["# Time / accuracy trade-off (paper Fig. 6) on our test split", "", *markdown_table(HEADERS, rows), "",
              f"Checkpoint {out['checkpoint']}; accuracy on {out['joint']} at density {out['density']} "
              f"({out['num_samples']} test samples, seed {out['seed']}); each sweep varies one knob of the default "
-             "preset (DDPM 50 steps, L-BFGS K_e 5 / K_l 100 / T_s 2, tol 5 mm, spike-free). 'official' = the paper preset's "
-             "guidance (official rule, K 10/500, T_s 10) at 50 steps; 'paper' = the rule as the paper writes it. "
+             f"preset ({out.get('default_sampler', 'DDPM 50')} steps, L-BFGS K_e 5 / K_l 100 / T_s 2, tol 5 mm, "
+             "spike-free). 'official' = the paper preset's guidance (official rule, K 10/500, T_s 10) at the "
+             "default's steps; 'paper' = the rule as the paper writes it. "
              "s / 196-frame sample: one sample, batch 1, median of the repeats; s / sample (batched): the "
              f"evaluation's batches. {out['seconds']:.0f} s in all.", describe_machine(out["machine"])]
     if png:

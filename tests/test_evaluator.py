@@ -389,8 +389,8 @@ def test_ablation_and_tradeoff_scripts_end_to_end(trained, tiny_data, padded_che
     tradeoff = _script("tradeoff")
     assert tradeoff.main(common + ["--sweeps", "steps,K_l", "--quick", "--density", "5", "--out", str(tmp_path)]) == 0
     out = json.loads((tmp_path / "tradeoff.json").read_text())
-    assert [(r["sweep"], r["value"]) for r in out["rows"]] == [("steps", 10), ("steps", 50), ("K_l", 10), ("K_l", 100)]
-    assert out["rows"][1] == {**out["rows"][3], "sweep": "steps", "value": 50}  # the default point, measured once
+    assert [(r["sweep"], r["value"]) for r in out["rows"]] == [("steps", 10), ("steps", 20), ("K_l", 10), ("K_l", 100)]
+    assert out["rows"][1] == {**out["rows"][3], "sweep": "steps", "value": 20}  # the default point, measured once
     assert all(r["seconds_196"] > 0 and np.isfinite(r["avg_err"]) for r in out["rows"])
     assert (tmp_path / "tradeoff.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert tradeoff.main(common + ["--sweeps", "heat", "--out", str(tmp_path / "y")]) == 2
