@@ -90,7 +90,7 @@ def main() -> None:
     bank.save(tmp)
     tc = training.get("train_config", {})
     flags = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in tc.items()
-                     if k in ("steps", "batch_size", "lr", "ema_decay", "hint_drop_prob", "vel_weight", "foot_weight", "text_tokens",
+                     if k in ("steps", "batch_size", "lr", "lr_schedule", "ema_decay", "hint_drop_prob", "vel_weight", "foot_weight", "text_tokens",
                               "joint_sampling", "grad_clip", "warmup_steps", "balance_kinds"))
     skip = ck.config.input_skip
     if skip:
