@@ -56,6 +56,28 @@ def test_features_to_joints_torch_batched_float64(ref):
     assert out2.shape == (3, 1, 170, 22, 3)
 
 
+def test_yaw_plane_rotation_is_recover_from_rics_quaternion_product(ref):
+    """features_to_joints rotates by the root's yaw as a plane rotation; HumanML3D writes it
+    qrot(qinv(r_rot), v). Same product: equal to float64 rounding on the reference clip, with a
+    big yaw added so every quadrant is visited; ric_to_joints on dims 0..66 is the same function."""
+    from omni.motion.representation import ric_to_joints
+
+    f = torch.from_numpy(ref["features"]).double().clone()
+    f[:, 0] += 0.05                                               # ~0.1 rad more turn per frame
+    ang = torch.cumsum(torch.cat([torch.zeros(1, dtype=f.dtype), f[:-1, 0]]), 0)   # recover_root_rot_pos
+    r_rot = torch.stack([ang.cos(), torch.zeros_like(ang), ang.sin(), torch.zeros_like(ang)], -1)
+    vel = torch.zeros(len(f), 3, dtype=f.dtype)
+    vel[1:, [0, 2]] = f[:-1, 1:3]
+    r_pos = torch.cumsum(Q.qrot(Q.qinv(r_rot), vel), 0)
+    r_pos[:, 1] = f[:, 3]
+    local = f[:, 4:67].reshape(-1, 21, 3)
+    official = Q.qrot(Q.qinv(r_rot)[:, None, :].expand(-1, 21, -1), local)
+    official = torch.cat([r_pos[:, None], official + (r_pos * torch.tensor([1.0, 0.0, 1.0]))[:, None]], 1)
+    ours = features_to_joints(f)
+    assert float((ours - official).abs().max()) < 1e-12
+    assert torch.equal(ric_to_joints(f[:, :67]), ours)
+
+
 def test_recover_root_is_root_joint(ref):
     r_rot, r_pos = recover_root(ref["features"])
     assert r_rot.shape == (170, 4) and r_pos.shape == (170, 3)
