@@ -66,12 +66,11 @@ SETTINGS: dict[str, dict] = {
     "root_height_plain": {"preset": "default", "guidance_root_height_scale": 1.0},
     # The finished motion's 6 Hz low-pass before the polish switched off.
     "lowpass_off": {"preset": "default", "guidance_polish_lowpass_hz": None},
-    # The sampler: DDIM with fewer steps vs the DDPM 50 the default preset had until 2026-12-22.
+    # The sampler, against the presets' DDIM 20 (default) / DDIM 10 (fast) since 2026-12-22: the
+    # DDPM 50 / DDPM 20 they had before, and the default's guidance on DDIM 10.
     "ddpm50": {"preset": "default", "sampler": "ddpm", "steps": 50},
-    "ddim20": {"preset": "default", "sampler": "ddim", "steps": 20},
     "ddim10": {"preset": "default", "sampler": "ddim", "steps": 10},
     "fast_ddpm20": {"preset": "fast", "sampler": "ddpm", "steps": 20},
-    "fast_ddim10": {"preset": "fast", "sampler": "ddim", "steps": 10},
     # What the studio shows (its foot-cleanup toggle is on by default).
     "default_cleanup": {"preset": "default", "foot_cleanup": True},
 }

@@ -178,17 +178,20 @@ def _apply(guidance: RuleGuidance, changes: dict[tuple[str, str], Any]) -> RuleG
 
 SAMPLING_PRESETS: dict[str, SamplingConfig] = {
     # DDIM 10 (5 network calls from a retrieval start) instead of DDPM 20 (10), for the same
-    # reason as the default's DDIM: on 22 labels x 4 user prompts x 2 seeds, probes 81 -> 87 % (the
-    # kick 62 -> 100 %), ~25 % faster; keys as met, but the in-between's feet change sides less
-    # (0.59 -> 0.12 / s; benchmarks/control_quality.py fast_ddpm20,fast_ddim10).
+    # reason as the default's DDIM: the quality report's prompt probes (22 labels x 4 user prompts
+    # x 2 seeds; `python -m omni quality --preset fast [--option sampler=ddpm --steps 20]`) 81 -> 87 %
+    # (the kick 62 -> 100 %), ~25 % faster; keys as met, but the in-between's feet change sides
+    # less (0.59 -> 0.12 / s; benchmarks/control_quality.py fast_ddpm20,fast).
     "fast": SamplingConfig(steps=10, sampler="ddim", guidance=GUIDANCE_PRESETS["fast"], init="auto"),
     # DDIM 20 (from a retrieval start at 0.5: 10 network calls) instead of DDPM 50 (25 calls):
     # every call damps what the undertrained network knows least (a retrieved high kick's foot
-    # 0.9 m up: 0.34 m after DDPM 50, 0.47 m after DDIM 20); side by side on all 22 labels x 4
-    # user prompts x 2 seeds, prompt probes 79 -> 85 %, acceleration ratio to real 1.005 -> 0.98,
-    # controls as met (benchmarks/control_quality.py ddpm50,ddim20; DDIM 10 lost the in-between's
-    # gait), half the time. From pure noise (no bank) it is a trade: probes 53 -> 59 %, labels
-    # within 1.3x of real acceleration 7 -> 3 of 22 (benchmarks/retrieval.py --samplers).
+    # 0.9 m up: 0.34 m after DDPM 50, 0.47 m after DDIM 20). Side by side (the model of
+    # 2026-12-21): the quality report's prompt probes (`python -m omni quality [--option
+    # sampler=ddpm --steps 50]`) 79 -> 85 %, acceleration ratio to real 1.005 -> 0.98; controls as
+    # met, half the time (benchmarks/control_quality.py ddpm50,default; DDIM 10 lost the
+    # in-between's gait). The price: it stays nearer the retrieved clip (benchmarks/retrieval.py
+    # --samplers ddpm50: novelty 0.37 -> 0.24 m, diversity 0.19 -> 0.17 m, skating 0.12 -> 0.17).
+    # From pure noise (no bank; benchmarks/sampler_sweep.py) probes 0.69 (DDPM 50) vs 0.62.
     "default": SamplingConfig(steps=20, sampler="ddim", guidance=GUIDANCE_PRESETS["default"], init="auto"),
     "paper": SamplingConfig(steps=1000, guidance=GUIDANCE_PRESETS["paper"], init="noise"),
 }
