@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from omni.control import ControlSpec
-from omni.pipeline import GenerationCancelled, OmniControlPipeline, default_norms
+from omni.pipeline import PRESETS, GenerationCancelled, OmniControlPipeline, default_norms
 
 CONTROL = {"length": 60, "joints": {"pelvis": [[10, 0.1, 0.9, 0.4], [40, 0.3, 0.85, 1.2]],
                                     "right_wrist": [{"frame": 30, "y": 1.3}]}}
@@ -35,7 +35,8 @@ def test_generate_shapes_and_fields(pipe):
     assert res.features.shape == (2, 60, 263)
     assert res.length == 60 and res.fps == 20 and isinstance(res.control, ControlSpec)
     assert res.target.shape == res.target_mask.shape == (60, 22, 3)
-    assert [c[0] for c in calls] == list(range(1, 21)) and all(c[1] == 20 for c in calls)
+    steps = PRESETS["fast"].steps
+    assert [c[0] for c in calls] == list(range(1, steps + 1)) and all(c[1] == steps for c in calls)
     assert all(c[2] == (2, 60, 22, 3) for c in calls)
     assert len(res.keyframe_errors) == 2 and len(res.keyframe_errors[0]) == 3
     row = next(r for r in res.keyframe_errors[0] if r["joint"] == "right_wrist")
@@ -43,7 +44,7 @@ def test_generate_shapes_and_fields(pipe):
     for m in res.metrics:
         assert m["num_keyframes"] == 3 and m["max_error_m"] < 0.05 and 0 <= m["foot_skating_ratio"] <= 1
     s = res.settings
-    assert (s["steps"], s["sampler"], s["cfg_scale"], s["seed"], s["preset"]) == (20, "ddpm", 2.5, 0, "fast")
+    assert (s["steps"], s["sampler"], s["cfg_scale"], s["seed"], s["preset"]) == (10, "ddim", 2.5, 0, "fast")
     assert s["guidance"]["rule"] == "lbfgs" and s["timing"]["total_s"] > 0
     # padded to 196 frames for a model without padding masks, as the official sampler does
     assert s["model_frames"] == 196

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from omni.pipeline import PRESETS
 from omni.retrieval import RetrievalBank
 
 torch.set_num_threads(1)
@@ -116,7 +117,7 @@ def test_retrieval_init_starts_from_a_noised_real_clip(pipe_and_bank):
         steps = []
         res = pipe.generate(bank.captions[0], preset="fast", length=40, seed=1, init_strength=0.5,
                             progress=lambda s, n, p: steps.append(n))
-        assert res.settings["init"] == "retrieval" and steps[0] == 10  # half of the 20 steps
+        assert res.settings["init"] == "retrieval" and steps[0] == PRESETS["fast"].steps // 2  # half the steps
         used = res.settings["retrieved"][0]
         assert used["caption"] == bank.captions[0] and used["clip"] in bank.clip_ids
         assert used["kind"] == bank.kind_of(bank.clip_ids.index(used["clip"]), used["mirrored"])
