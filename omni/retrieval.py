@@ -441,8 +441,7 @@ class RetrievalBank:
                     keys = joints[starts[:, None] + f[None], j[None]]           # (W, K, 3)
                     first = joints[starts]                                       # (W, 22, 3)
                 else:
-                    loops = len(joints) * MAX_STRETCH < length + 1
-                    window = extend(joints, length + 1, pair=self.loop_points(int(c)) if loops else None)[0]
+                    window = self._extend(int(c), joints, length + 1)[0]
                     starts, floor = np.array([-1]), window[:, :, 1].min(keepdims=True).reshape(1)
                     keys, first = window[f, j][None], window[:1]
                 keys = keys.copy()
@@ -476,6 +475,13 @@ class RetrievalBank:
         if clip not in self._loop_points:
             self._loop_points[clip] = loop_points(self.joints(clip))
         return self._loop_points[clip]
+
+    def _extend(self, clip: int, joints: np.ndarray, frames: int, rng: np.random.Generator | None = None
+                ) -> tuple[np.ndarray, str]:
+        """:func:`extend` of clip ``clip`` (``joints``: it, maybe mirrored), with its cached loop
+        frames when it is short enough to loop."""
+        loops = len(joints) * MAX_STRETCH < frames
+        return extend(joints, frames, rng, self.loop_points(clip) if loops else None)
 
     def backwardness(self) -> np.ndarray:
         """``(clips,)`` how far each clip travels other than the way it faces, over its moving
@@ -564,8 +570,7 @@ class RetrievalBank:
             a = int(rng.integers(0, len(joints) - length)) if start.frame is None else start.frame
             return joints[a:a + length + 1], f"frames {a}..{a + length}"
         # a controlled start (frame -1) was fitted from the loop's first frame: keep it there
-        return extend(joints, length + 1, rng if start.frame is None else None,
-                      self.loop_points(start.clip) if len(joints) * MAX_STRETCH < length + 1 else None)
+        return self._extend(start.clip, joints, length + 1, rng if start.frame is None else None)
 
     def query(self, text_emb: torch.Tensor, k: int = 8, min_length: int = 0, margin: float = 0.05) -> list[Match]:
         """The ``k`` best (clip, mirror) pairs for a pooled text embedding ``[D]`` by caption
