@@ -72,11 +72,15 @@ class TrainConfig:
     ema_decay: float = 0.0        # EMA of the weights; the checkpoint's model.safetensors is the EMA
     hint_drop_prob: float = 0.0   # share of items with no control at all (text-only in distribution)
     vel_weight: float = 0.0       # + weight * masked MSE of frame-to-frame differences (anti-jitter)
+    accel_weight: float = 0.0     # + weight * masked MSE of second differences (the low-t wobble)
     foot_weight: float = 0.0      # + weight * MDM's foot-contact loss (metres², see foot_contact_l2)
     text_tokens: int | None = None  # per-word text tokens (ModelConfig.text_tokens); None = the model's
     keep_every: int = 0           # also keep a weights-only copy every N steps in <out>_history/ (curves)
     balance_kinds: float = 0.0    # repeat-factor threshold balancing kinds of motion (0 = off; loader.kind_repeats)
     input_skip: bool | None = None  # grow the input skip (ModelConfig.input_skip); None = the model's
+    # share of items whose t is drawn from the lower half [0, T/2) instead of [0, T): the regime a
+    # retrieval-started sample (init strength 0.5) runs in, where the network damps rare kinds
+    low_noise_share: float = 0.0
 
     def __post_init__(self) -> None:
         self.data, self.out = Path(self.data), Path(self.out)
@@ -102,8 +106,12 @@ class TrainConfig:
             raise ValueError(f"hint_drop_prob must be in [0, 1], got {self.hint_drop_prob}")
         if not self.vel_weight >= 0.0:
             raise ValueError(f"vel_weight must be >= 0, got {self.vel_weight}")
+        if not self.accel_weight >= 0.0:
+            raise ValueError(f"accel_weight must be >= 0, got {self.accel_weight}")
         if not 0.0 <= self.balance_kinds <= 1.0:
             raise ValueError(f"balance_kinds must be in [0, 1], got {self.balance_kinds}")
+        if not 0.0 <= self.low_noise_share <= 1.0:
+            raise ValueError(f"low_noise_share must be in [0, 1], got {self.low_noise_share}")
         if not self.foot_weight >= 0.0:
             raise ValueError(f"foot_weight must be >= 0, got {self.foot_weight}")
         if self.text_tokens is not None and not (isinstance(self.text_tokens, int) and 0 <= self.text_tokens <= 64):
@@ -126,6 +134,15 @@ def masked_velocity_l2(pred: Tensor, target: Tensor, frame_mask: Tensor) -> Tens
     """``masked_l2`` of the frame-to-frame differences (pairs of valid frames only): MDM's velocity
     loss, here on the normalised 263-d features, so a prediction that jitters pays for it."""
     return masked_l2(pred[:, 1:] - pred[:, :-1], target[:, 1:] - target[:, :-1], frame_mask[:, 1:] & frame_mask[:, :-1])
+
+
+def masked_accel_l2(pred: Tensor, target: Tensor, frame_mask: Tensor) -> Tensor:
+    """``masked_l2`` of the second differences (triples of valid frames only). At low noise the
+    network's x0 error is nearly white in time (its second differences' MSE 2.5x its own, white
+    noise 6x vs a smooth error's ~0): this weights that wobble ~4x more than the velocity loss
+    does relative to the motion's own (low-frequency) content."""
+    d2 = lambda x: x[:, 2:] - 2 * x[:, 1:-1] + x[:, :-2]   # noqa: E731
+    return masked_l2(d2(pred), d2(target), frame_mask[:, 2:] & frame_mask[:, 1:-1] & frame_mask[:, :-2])
 
 
 def foot_contact_l2(pred: Tensor, target: Tensor, frame_mask: Tensor, norm: Any) -> Tensor:
@@ -441,12 +458,23 @@ class Trainer:
             return cfg.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
         return cfg.lr
 
-    def loss(self, batch: dict, generator: torch.Generator | None = None) -> Tensor:
-        """Masked x0 MSE of one batch (noise and t drawn from ``generator``)."""
+    def sample_timesteps(self, b: int, generator: torch.Generator, uniform: bool = False) -> Tensor:
+        """``(b,)`` training timesteps: uniform over [0, T), except (unless ``uniform``) a share
+        ``low_noise_share`` of them uniform over the lower half [0, T/2) (TrainConfig.low_noise_share)."""
+        n = self.diffusion.num_timesteps
+        t = torch.randint(0, n, (b,), generator=generator)
+        if self.cfg.low_noise_share > 0 and not uniform:
+            low = torch.rand(b, generator=generator) < self.cfg.low_noise_share
+            t = torch.where(low, torch.randint(0, n // 2, (b,), generator=generator), t)
+        return t.to(self.device)
+
+    def loss(self, batch: dict, generator: torch.Generator | None = None, uniform_t: bool = False) -> Tensor:
+        """Masked x0 MSE of one batch (noise and t drawn from ``generator``; ``uniform_t``: t uniform
+        over [0, T) whatever ``low_noise_share``, so validation losses compare across runs)."""
         gen = generator or self.gen
         x0 = batch["features"]
         b = x0.shape[0]
-        t = torch.randint(0, self.diffusion.num_timesteps, (b,), generator=gen).to(self.device)
+        t = self.sample_timesteps(b, gen, uniform=uniform_t)
         noise = torch.randn(x0.shape, generator=gen).to(self.device)
         x_t = self.diffusion.q_sample(x0, t, noise)
         if self.guidance is not None:
@@ -458,6 +486,8 @@ class Trainer:
         loss = masked_l2(pred.float(), x0, batch["frame_mask"])
         if self.cfg.vel_weight > 0:
             loss = loss + self.cfg.vel_weight * masked_velocity_l2(pred.float(), x0, batch["frame_mask"])
+        if self.cfg.accel_weight > 0:
+            loss = loss + self.cfg.accel_weight * masked_accel_l2(pred.float(), x0, batch["frame_mask"])
         if self.cfg.foot_weight > 0:
             loss = loss + self.cfg.foot_weight * foot_contact_l2(pred.float(), x0, batch["frame_mask"], self.feature_norm)
         return loss
@@ -495,7 +525,7 @@ class Trainer:
         losses = []
         for indices in list(sampler)[: self.cfg.val_batches]:
             batch = self.val_set.collate([self.val_set[i] for i in indices])
-            losses.append(float(self.loss(self._to_device(batch), gen)))
+            losses.append(float(self.loss(self._to_device(batch), gen, uniform_t=True)))
         self.model, self.ddp = raw, ddp
         self.model.train()
         value = float(np.mean(losses)) if losses else None

@@ -5,14 +5,17 @@
 # resumable (rerun this script to continue). History: runs/v2 (steps 0-6,200 from the step-3,759
 # model: tokens, EMA, text-only items, velocity; foot loss from 4,400; kind balancing from 5,900),
 # then runs/v3 = INIT=runs/v2 with the input skip grown (--input-skip on), then runs/v4 = the
-# shipped model annealed: LR=6e-5 LR_SCHEDULE=cosine STEPS=1800 (the learning rate decays to 0).
+# shipped model annealed: LR=6e-5 LR_SCHEDULE=cosine STEPS=1800 (the learning rate decays to 0),
+# then runs/v5 = a second cosine cycle on rare kinds at low noise: LR=6e-5 LR_SCHEDULE=cosine
+# STEPS=1800 BALANCE_KINDS=0.08 LOW_NOISE_SHARE=0.5 (BALANCE_KINDS / LOW_NOISE_SHARE default to
+# the earlier runs' 0.02 / 0).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-runs/v3}
 ARGS=(--data data/omni_mocap --out "$OUT" --steps "${STEPS:-200000}" --batch-size 32 --lr "${LR:-2e-4}"
       --lr-schedule "${LR_SCHEDULE:-constant}" --warmup-steps 100
       --grad-clip 1.0 --joint-sampling multi --save-every 100 --val-every 400 --keep-every 400 --seed 1
-      --bf16 auto --ema-decay 0.999 --hint-drop-prob 0.2 --vel-weight 1.0 --foot-weight 30 --balance-kinds 0.02 --input-skip on --text-tokens 16
+      --bf16 auto --ema-decay 0.999 --hint-drop-prob 0.2 --vel-weight 1.0 --accel-weight "${ACCEL_WEIGHT:-0}" --foot-weight 30 --balance-kinds "${BALANCE_KINDS:-0.02}" --low-noise-share "${LOW_NOISE_SHARE:-0}" --input-skip on --text-tokens 16
       --init-from "${INIT:-omni/weights/default}" --time-limit "${TIME_LIMIT:-120}")
 [ -f "$OUT/training.json" ] && ARGS+=(--resume)
 # bf16 auto: on CUDA only. On CPU it pays only where the CPU has bf16 units (AMX: ~1.5x faster

@@ -41,7 +41,8 @@ def test_masked_l2_matches_official_formula():
 def test_config_validation(tiny_data: Path, tmp_path: Path):
     for change, msg in [(dict(steps=0), "steps"), (dict(joint_sampling="all"), "joint_sampling"),
                         (dict(lr=0), "lr"), (dict(lr_schedule="step"), "lr_schedule"),
-                        (dict(balance_kinds=2.0), "balance_kinds"), (dict(data=tmp_path / "none"), "data folder")]:
+                        (dict(balance_kinds=2.0), "balance_kinds"), (dict(low_noise_share=-0.1), "low_noise_share"),
+                        (dict(accel_weight=-1.0), "accel_weight"), (dict(data=tmp_path / "none"), "data folder")]:
         with pytest.raises(ValueError, match=msg):
             _cfg(change.pop("data", tiny_data), tmp_path / "o", **change)
     with pytest.raises(ValueError, match="preset"):
@@ -207,7 +208,8 @@ def test_ema_update_math():
 def test_resume_with_ema_equals_uninterrupted_run(tiny_data: Path, tmp_path: Path):
     """EMA, text-only items, the velocity loss, word tokens and kind balancing on: 2 + 2 steps ==
     4 steps, for the shipped (EMA) weights and for the raw weights kept in trainer_state.pt."""
-    kw = dict(ema_decay=0.9, hint_drop_prob=0.5, vel_weight=1.0, text_tokens=4, balance_kinds=0.5)
+    kw = dict(ema_decay=0.9, hint_drop_prob=0.5, vel_weight=1.0, accel_weight=1.0, text_tokens=4, balance_kinds=0.5,
+              low_noise_share=0.5)
     train(_cfg(tiny_data, tmp_path / "full", steps=4, **kw))
     train(_cfg(tiny_data, tmp_path / "pieces", steps=2, **kw))
     train(_cfg(tiny_data, tmp_path / "pieces", steps=4, resume=True, **kw))
@@ -221,6 +223,24 @@ def test_resume_with_ema_equals_uninterrupted_run(tiny_data: Path, tmp_path: Pat
     with pytest.raises(ValueError, match="without EMA"):
         train(_cfg(tiny_data, tmp_path / "noema", steps=1))
         Trainer(_cfg(tiny_data, tmp_path / "noema", steps=2, resume=True, ema_decay=0.9))
+
+
+def test_low_noise_share_moves_timesteps_to_the_lower_half(tiny_data: Path, tmp_path: Path):
+    """low_noise_share p: a share p of the timesteps is drawn from [0, T/2), the rest from [0, T),
+    so the lower half holds (1 + p) / 2 of them; p = 0 draws exactly the official stream."""
+    shares = {}
+    for p in (0.0, 0.5, 1.0):
+        trainer = Trainer(_cfg(tiny_data, tmp_path / f"p{p}", steps=1, low_noise_share=p))
+        t = trainer.sample_timesteps(20_000, torch.Generator().manual_seed(0))
+        assert int(t.min()) >= 0 and int(t.max()) < trainer.diffusion.num_timesteps
+        shares[p] = float((t < trainer.diffusion.num_timesteps // 2).float().mean())
+    assert shares[0.0] == pytest.approx(0.5, abs=0.02) and shares[0.5] == pytest.approx(0.75, abs=0.02)
+    assert shares[1.0] == 1.0
+    uniform = trainer.sample_timesteps(20_000, torch.Generator().manual_seed(0), uniform=True)   # validation's
+    assert float((uniform < trainer.diffusion.num_timesteps // 2).float().mean()) == pytest.approx(0.5, abs=0.02)
+    official = torch.randint(0, 1000, (64,), generator=torch.Generator().manual_seed(3))
+    assert torch.equal(Trainer(_cfg(tiny_data, tmp_path / "p0b", steps=1)).sample_timesteps(
+        64, torch.Generator().manual_seed(3)), official)
 
 
 def test_hint_dropout_gives_text_only_items(tiny_data: Path):
@@ -246,6 +266,22 @@ def test_velocity_loss_penalises_jitter():
     shifted = target + 0.1  # same per-frame error, no jitter
     assert float(masked_velocity_l2(shifted, target, mask)) == pytest.approx(0.0, abs=1e-7)
     assert float(masked_velocity_l2(jitter, target, mask)) == pytest.approx(0.04, rel=1e-4)
+
+
+def test_accel_loss_penalises_wobble_not_drift():
+    """The second-difference loss: zero for an error that grows linearly (a drift), 0.4² for a
+    ±0.1 frame-to-frame wobble; frames past the mask do not count."""
+    from omni.train import masked_accel_l2
+
+    target = torch.linspace(0, 1, 10).reshape(1, 10, 1).expand(1, 10, 3).contiguous()
+    mask = torch.ones(1, 10, dtype=torch.bool)
+    drift = target + 0.05 * torch.arange(10.0).reshape(1, 10, 1)
+    jitter = target + 0.1 * torch.tensor([(-1.0) ** i for i in range(10)]).reshape(1, 10, 1)
+    assert float(masked_accel_l2(drift, target, mask)) == pytest.approx(0.0, abs=1e-7)
+    assert float(masked_accel_l2(jitter, target, mask)) == pytest.approx(0.16, rel=1e-4)
+    tail = jitter.clone()
+    tail[:, 5:] = target[:, 5:] + 100.0    # past the first 5 frames: masked out
+    assert float(masked_accel_l2(tail, target, torch.arange(10)[None] < 5)) == pytest.approx(0.16, rel=1e-4)
 
 
 def test_init_from_grows_word_tokens(tiny_data: Path, tmp_path: Path):

@@ -45,11 +45,16 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="share of training items with no control (text-only requests in distribution)")
     parser.add_argument("--vel-weight", type=float, default=0.0,
                         help="weight of the velocity (frame-difference) loss on the features (0 = off)")
+    parser.add_argument("--accel-weight", type=float, default=0.0,
+                        help="weight of the acceleration (second-difference) loss on the features (0 = off)")
     parser.add_argument("--foot-weight", type=float, default=0.0,
                         help="weight of MDM's foot-contact loss (planted feet's displacement, metres²; 0 = off)")
     parser.add_argument("--balance-kinds", type=float, default=0.0,
                         help="repeat rare kinds of motion: an item whose kind is a share f of the data is seen "
                              "max(1, sqrt(T / f)) times an epoch (T = this; 0 = off)")
+    parser.add_argument("--low-noise-share", type=float, default=0.0,
+                        help="share of items whose noise level t is drawn from the lower half [0, T/2), "
+                             "where retrieval-started sampling runs (0 = uniform over [0, T), official)")
     parser.add_argument("--input-skip", default=None, choices=("on", "off"),
                         help="grow (on) or drop (off) the input skip x0 = net + g(t) * x_t (default: the model's)")
     parser.add_argument("--text-tokens", type=int, default=None,
@@ -71,8 +76,8 @@ def run(args: argparse.Namespace) -> int:
         time_limit=args.time_limit, val_every=args.val_every, val_batches=args.val_batches,
         save_every=args.save_every, seed=args.seed, text_encoder=args.text_encoder,
         progress=not args.no_progress, bf16=args.bf16, ema_decay=args.ema_decay,
-        hint_drop_prob=args.hint_drop_prob, vel_weight=args.vel_weight, foot_weight=args.foot_weight,
-        text_tokens=args.text_tokens, balance_kinds=args.balance_kinds,
+        hint_drop_prob=args.hint_drop_prob, vel_weight=args.vel_weight, accel_weight=args.accel_weight, foot_weight=args.foot_weight,
+        text_tokens=args.text_tokens, balance_kinds=args.balance_kinds, low_noise_share=args.low_noise_share,
         input_skip=None if args.input_skip is None else args.input_skip == "on",
         keep_every=args.keep_every,
     )
