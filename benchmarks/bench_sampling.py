@@ -57,6 +57,18 @@ def run_preset(pipe: OmniControlPipeline, preset: str, control: ControlSpec, max
             "bone_length_cv": res.metrics[0]["bone_length_cv"]}
 
 
+def describe_guidance(g) -> str:
+    """A preset's guidance in a few words, read from its configuration (never typed by hand)."""
+    if g is None:
+        return "none"
+    text = f"{g.rule} K {g.iters_early} / {g.iters_late} (last {g.late_threshold} steps)"
+    if g.tol is not None:
+        text += f", stop at {g.tol * 100:g} cm"
+    if getattr(g, "smooth_frames", 0):
+        text += f", smooth ±{g.smooth_frames:g} frames + polish"
+    return text
+
+
 def late_paper_step_seconds(pipe: OmniControlPipeline, control: ControlSpec) -> float:
     """Wall time of one of the paper schedule's last 10 steps: CFG forward + 500 iterations."""
     from omni.diffusion import ClassifierFreeDenoiser
@@ -126,8 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     measured: list[dict] = []
     for preset in args.presets.split(","):
         desc = f"{PRESETS[preset].sampler.upper()} {PRESETS[preset].steps}"
-        guide = {"fast": "L-BFGS 3/100, tol 1 cm, spike-free", "default": "L-BFGS 5/100, tol 5 mm, spike-free",
-                 "paper": "official 10/500"}[preset]
+        guide = describe_guidance(PRESETS[preset].guidance)
         if preset == "paper" and args.paper_steps:
             part = run_preset(pipe, preset, control, max_steps=args.paper_steps)
             early = part["partial_s"] / part["steps_done"]
