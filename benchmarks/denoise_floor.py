@@ -1,0 +1,97 @@
+"""The network's noise floor at low noise: how much acceleration its x0 adds to a real clip.
+
+    python benchmarks/denoise_floor.py --checkpoints omni/weights/default,runs/v5_history/step_* \
+        --data data/omni_mocap --out docs/results/denoise_floor.json
+
+A retrieval-started sample ends on the network's x0 predictions at small t. Slow actions (a bow,
+a raised hand) come out with 1.3-4x the real clips' acceleration: a mm-scale wobble in every
+joint. This measures where it comes from. For real clips of each label (the quality report's
+reference clips, first ``--clips``), noised to t and denoised in one pass (CFG 2.5 on the label's
+words, no hint), it reports the x0 prediction's mean joint acceleration divided by the clip's own
+(1 = the clip's; a static pose's wobble makes it large) and the x0 MSE. The same clips and noise
+for every checkpoint, so rows compare. ``--ensemble K`` also averages K noise draws at each t: if
+the excess falls as 1/sqrt(K), the network passes its input's noise through rather than adding a
+fixed error of its own.
+"""
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+LABELS = ("bow", "raise_left", "raise_both", "byebye", "wave_right", "walk", "run", "kick", "punch")
+NOISE_LEVELS = (0, 10, 50, 200)
+CFG_SCALE = 2.5   # the presets' classifier-free guidance scale
+
+
+@torch.no_grad()
+def floor(pipe, data: Path, clips: int, ensemble: int, seed: int = 0) -> dict[str, dict[str, dict[str, float]]]:
+    """``{label: {t: {"accel_ratio", "x0_mse"}}}`` averaged over the label's first ``clips`` clips."""
+    from omni.diffusion import ClassifierFreeDenoiser
+    from omni.eval.quality import load_clips, load_joints, reference_clips
+    from omni.eval.smoothness import mean_acceleration
+    from omni.motion.representation import features_to_joints, joints_to_features
+    import omni.motion.skeleton as sk
+
+    diffusion = pipe.diffusion(1000)
+    gen = torch.Generator().manual_seed(seed)
+    decode = lambda x: features_to_joints(pipe.feature_norm.denormalize(x))[0].numpy()   # noqa: E731
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for lab, (_, refs) in reference_clips(load_clips(data), LABELS).items():
+        rows: dict[str, list[tuple[float, float]]] = {}
+        for clip in refs[:clips]:
+            joints = load_joints(data, clip.clip_id)[: sk.MAX_FRAMES]
+            x = torch.as_tensor(pipe.feature_norm.normalize(joints_to_features(joints)), dtype=torch.float32)[None]
+            empty = torch.zeros(1, x.shape[1], sk.NUM_JOINTS, 3)
+            denoiser = ClassifierFreeDenoiser(pipe.model, pipe.encode_text(lab.replace("_", " ")), empty,
+                                              empty.bool(), scale=CFG_SCALE)
+            real_accel = float(mean_acceleration(decode(x)).mean())
+            for t in NOISE_LEVELS:
+                tt = torch.tensor([t])
+                for k in sorted({1, ensemble}):
+                    x0 = sum(denoiser(diffusion.q_sample(x, tt, torch.randn(x.shape, generator=gen)), tt)
+                             for _ in range(k)) / k
+                    key = f"{t}" if k == 1 else f"{t}x{k}"
+                    rows.setdefault(key, []).append((float(mean_acceleration(decode(x0)).mean()) / real_accel,
+                                                     float(((x0 - x) ** 2).mean())))
+        out[lab] = {key: {"accel_ratio": float(np.mean([r[0] for r in v])), "x0_mse": float(np.mean([r[1] for r in v]))}
+                    for key, v in rows.items()}
+    return out
+
+
+def main() -> None:
+    from omni.pipeline import OmniControlPipeline
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--checkpoints", required=True, help="comma-separated folders (globs allowed)")
+    ap.add_argument("--data", type=Path, default=Path("data/omni_mocap"))
+    ap.add_argument("--clips", type=int, default=4, help="real clips per label")
+    ap.add_argument("--ensemble", type=int, default=1, help="also average this many noise draws per t")
+    ap.add_argument("--out", type=Path, required=True)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    folders = [p for pattern in args.checkpoints.split(",") for p in sorted(glob.glob(pattern))]
+    if not folders:
+        raise SystemExit(f"--checkpoints: nothing matches {args.checkpoints!r}")
+    rows = []
+    for folder in folders:
+        pipe = OmniControlPipeline.from_pretrained(folder)
+        row = {"checkpoint": folder, "trained_steps": int(pipe.meta.get("trained_steps", 0)),
+               "labels": floor(pipe, args.data, args.clips, args.ensemble)}
+        rows.append(row)
+        print(folder, " ".join(f"{lab}:" + "/".join(f"{v['accel_ratio']:.1f}" for v in r.values())
+                               for lab, r in row["labels"].items()), flush=True)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps({"noise_levels": NOISE_LEVELS, "cfg_scale": CFG_SCALE, "clips": args.clips,
+                                    "ensemble": args.ensemble, "rows": rows}, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
