@@ -71,9 +71,9 @@ SETTINGS: dict[str, dict] = {
     "ddpm50": {"preset": "default", "sampler": "ddpm", "steps": 50},
     "ddim10": {"preset": "default", "sampler": "ddim", "steps": 10},
     "fast_ddpm20": {"preset": "fast", "sampler": "ddpm", "steps": 20},
-    # DDIM 20's last steps: 100 guidance iterations on the last 2 (the default's until 2026-12-22)
-    # instead of 3, and DDIM with part of DDPM's fresh noise (eta 0.5).
-    "late2": {"preset": "default", "guidance_late_threshold": 2},
+    # DDIM 20's last steps: 100 guidance iterations on the last 3 instead of the default's 2, and
+    # DDIM with part of DDPM's fresh noise (eta 0.5).
+    "late3": {"preset": "default", "guidance_late_threshold": 3},
     "eta0.5": {"preset": "default", "eta": 0.5},
     # What the studio shows (its foot-cleanup toggle is on by default).
     "default_cleanup": {"preset": "default", "foot_cleanup": True},

@@ -357,14 +357,15 @@ GUIDANCE_PRESETS: dict[str, RuleGuidance] = {
     "paper": OfficialGuidance(iters_early=10, iters_late=500, late_threshold=10, scale=20.0, min_variance=0.01,
                               zero_frame0=True, variable="mu", tol=None),
     # Ours for 20-50 respaced steps (chosen by measurement, benchmarks/bench_sampling.py and
-    # benchmarks/control_quality.py): L-BFGS, 5 iterations per step, 100 on the last 3 steps, stop
+    # benchmarks/control_quality.py): L-BFGS, 5 iterations per step, 100 on the last 2 steps, stop
     # at 5 mm; the correction is smooth over ±8 frames, keeps bones rigid near the keyframes and
-    # removes the realism branch's one-frame kinks (no teleports). Last 3 steps, not 2, since DDIM
-    # 20 (control_quality.py --settings default,late3, 6 scenarios x 2 seeds, 2026-12-22): mean
-    # keyframe error pelvis circle 0.55 -> 0.15 cm, in-between 0.32 -> 0.16, lift box 0.12 -> 0.07,
-    # others equal; no spikes either way; time within the machine's noise (2.15 -> 2.33 s circle,
-    # 2.40 -> 2.19 s in-between).
-    "default": LbfgsGuidance(iters_early=5, iters_late=100, late_threshold=3, zero_frame0=False, tol=0.005,
+    # removes the realism branch's one-frame kinks (no teleports). The last 3 steps instead
+    # (control_quality.py --settings default,late3, 6 scenarios x 2 seeds, 2026-12-22) met keys
+    # tighter (pelvis circle 0.55 -> 0.15 cm, in-between 0.32 -> 0.16, lift box 0.12 -> 0.07), but
+    # a scene's "late" terms then start one step earlier, before the legs have folded: the chair
+    # sit's legs entered the chair's 3 cm clearance by 2.8 cm (2.6 mm with 2; preset seed, 0 on
+    # seeds 1 and 2 either way). Both meet keys well under 1 cm.
+    "default": LbfgsGuidance(iters_early=5, iters_late=100, late_threshold=2, zero_frame0=False, tol=0.005,
                              **SPIKE_FREE),
     # Previews (10-20 steps): L-BFGS, 3 iterations per step, up to 100 on the last 2 steps, stop at
     # 1 cm; spike-free as default. (100 on the last step only: the bench_sampling walk's keys

@@ -11,7 +11,7 @@ does not apply.
 | preset  | sampler | steps | cfg | guidance | start |
 |---|---|---|---|---|---|
 | fast    | DDIM | 10   | 2.5 | L-BFGS, K 3 / 100 (last 2 steps), tol 1 cm, spike-free | auto |
-| default | DDIM | 20   | 2.5 | L-BFGS, K 5 / 100 (last 3 steps), tol 5 mm, spike-free | auto |
+| default | DDIM | 20   | 2.5 | L-BFGS, K 5 / 100 (last 2 steps), tol 5 mm, spike-free | auto |
 | paper   | DDPM | 1000 | 2.5 | the official rule exactly: K_e 10, K_l 500, T_s 10, τ = 20·max(Σ, 0.01)/V | noise |
 """
 from __future__ import annotations

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import re
+import statistics
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -137,6 +138,38 @@ def curve_section(d: dict) -> list[str]:
     return out + [""]
 
 
+def floor_section(d: dict) -> list[str]:
+    """benchmarks/denoise_floor.py: the x0 prediction's acceleration over the real clip's, per label."""
+    keys = [str(t) for t in d["noise_levels"]]
+    labels = list(d["rows"][0]["labels"]) if d["rows"] else []
+    out = ["## The network's noise floor at low noise", "",
+           "`.venv/bin/python benchmarks/denoise_floor.py --checkpoints " + ",".join(r["checkpoint"] for r in d["rows"])
+           + f" --clips {d['clips']} --ensemble {d['ensemble']} --out docs/results/denoise_floor.json` — real clips "
+           "of each label noised to t and denoised in one pass (CFG "
+           f"{d['cfg_scale']}, the label's words): the x0 prediction's mean joint acceleration over the clip's own "
+           "(1 = the clip's). A sample started from a retrieved clip ends on such predictions, so a static pose "
+           "comes out wobbling.", "",
+           *_header("checkpoint", "steps", *(f"{lab} t={t}" for lab in labels for t in keys[1:3]))]
+    for r in d["rows"]:
+        out.append(f"| {r['checkpoint']} | {r['trained_steps']} | " + " | ".join(
+            _f(r["labels"][lab][t]["accel_ratio"], 1) for lab in labels for t in keys[1:3]) + " |")
+    if d["ensemble"] > 1 and d["rows"]:
+        r, t, k = d["rows"][0], keys[2], d["ensemble"]
+        one = {lab: r["labels"][lab][t]["accel_ratio"] for lab in labels}
+        many = {lab: r["labels"][lab][f"{t}x{k}"]["accel_ratio"] for lab in labels}
+        # a noise passed through falls as 1/sqrt(k) when k draws are averaged; a fixed error stays
+        shrink = [(many[lab] - 1) / (one[lab] - 1) for lab in labels if one[lab] > 2]
+        verdict = ""
+        if shrink:
+            m = statistics.median(shrink)
+            verdict = (f" — where it is over 2x, the excess shrinks to {m:.2f} of itself (1/√{k} = {k ** -0.5:.2f}): "
+                       + ("noise from the input passed through, not a fixed error of the network's."
+                          if abs(m - k ** -0.5) < 0.15 else "not the 1/√k of a noise passed through."))
+        out += ["", f"Averaging {k} noise draws at t={t} ({r['checkpoint']}): " + ", ".join(
+            f"{lab} {_f(one[lab], 1)} -> {_f(many[lab], 1)}" for lab in labels) + verdict]
+    return out + [""]
+
+
 def sweep_section(d: dict) -> list[str]:
     out = ["## Sampling from pure noise: steps, sampler, CFG", "",
            "`.venv/bin/python benchmarks/sampler_sweep.py --checkpoint omni/weights/default --seeds "
@@ -253,7 +286,7 @@ def main() -> None:
     missing = []
     for name, fn in (("bench_sampling.json", speed_section), ("control_quality.json", control_section),
                      ("retrieval.json", retrieval_section), ("training_curve.json", curve_section),
-                     ("sampler_sweep.json", sweep_section),
+                     ("denoise_floor.json", floor_section), ("sampler_sweep.json", sweep_section),
                      ("benchmarks/results/load.json", load_section),
                      ("benchmarks/results/fuzz_control.json", fuzz_section),
                      ("benchmarks/results/fuzz_uploads.json", fuzz_uploads_section),
