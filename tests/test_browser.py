@@ -276,7 +276,7 @@ def test_4_phone_layout_fits_and_is_tappable(browser) -> None:
         expect(pg.locator("#omni-control-status")).to_contain_text("cleared", timeout=10_000)
         assert "Error" not in pg.locator("#omni-control-status").inner_text()
         pg.locator("#preset-kick_point").tap()
-        expect(pg.locator("#omni-control-status")).to_contain_text("keyframe", timeout=10_000)
+        expect(pg.locator("#omni-control-status")).to_contain_text("keyframe", timeout=LOAD_TIMEOUT_MS)
         pg.locator("#omni-generate").tap()
         expect(pg.locator("#omni-progress")).to_contain_text("done", timeout=RUN_TIMEOUT_MS)
         expect(pg.locator("#omni-metrics")).to_contain_text("mean error", timeout=10_000)
