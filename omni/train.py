@@ -73,6 +73,7 @@ class TrainConfig:
     hint_drop_prob: float = 0.0   # share of items with no control at all (text-only in distribution)
     vel_weight: float = 0.0       # + weight * masked MSE of frame-to-frame differences (anti-jitter)
     accel_weight: float = 0.0     # + weight * masked MSE of second differences (the low-t wobble)
+    accel_max_t: int = 1000       # ... only on items noised to t < this (1000 = all of them)
     foot_weight: float = 0.0      # + weight * MDM's foot-contact loss (metres², see foot_contact_l2)
     text_tokens: int | None = None  # per-word text tokens (ModelConfig.text_tokens); None = the model's
     keep_every: int = 0           # also keep a weights-only copy every N steps in <out>_history/ (curves)
@@ -108,6 +109,8 @@ class TrainConfig:
             raise ValueError(f"vel_weight must be >= 0, got {self.vel_weight}")
         if not self.accel_weight >= 0.0:
             raise ValueError(f"accel_weight must be >= 0, got {self.accel_weight}")
+        if isinstance(self.accel_max_t, bool) or not isinstance(self.accel_max_t, int) or not 1 <= self.accel_max_t <= 1000:
+            raise ValueError(f"accel_max_t must be an integer in 1..1000, got {self.accel_max_t!r}")
         if not 0.0 <= self.balance_kinds <= 1.0:
             raise ValueError(f"balance_kinds must be in [0, 1], got {self.balance_kinds}")
         if not 0.0 <= self.low_noise_share <= 1.0:
@@ -486,8 +489,9 @@ class Trainer:
         loss = masked_l2(pred.float(), x0, batch["frame_mask"])
         if self.cfg.vel_weight > 0:
             loss = loss + self.cfg.vel_weight * masked_velocity_l2(pred.float(), x0, batch["frame_mask"])
-        if self.cfg.accel_weight > 0:
-            loss = loss + self.cfg.accel_weight * masked_accel_l2(pred.float(), x0, batch["frame_mask"])
+        if self.cfg.accel_weight > 0:   # an item noised to t >= accel_max_t has no frame for it
+            low = batch["frame_mask"] & (t < self.cfg.accel_max_t)[:, None]
+            loss = loss + self.cfg.accel_weight * masked_accel_l2(pred.float(), x0, low)
         if self.cfg.foot_weight > 0:
             loss = loss + self.cfg.foot_weight * foot_contact_l2(pred.float(), x0, batch["frame_mask"], self.feature_norm)
         return loss

@@ -47,7 +47,7 @@ this lineage ({base_steps:,} steps; the script's header has the history) for **{
 ({total_steps:,} in all) on the 2-core CPU, sharing it with other jobs. Levers (ours, beyond the official
 trainer): EMA of the weights (decay {ema_decay}), {hint_drop_pct:.0f} % of items without any control
 (text-only requests are in distribution), a velocity loss on the features (weight {vel_weight}), an
-acceleration loss (weight {accel_weight}; 0 = off), MDM's foot-contact loss (weight {foot_weight}; 0 = off),
+acceleration loss (weight {accel_weight} on items noised to t < {accel_max_t}; 0 = off), MDM's foot-contact loss (weight {foot_weight}; 0 = off),
 kind balancing (repeat-factor threshold {balance_kinds}; 0 = off), {low_noise_pct:.0f} % of items noised to
 the lower half of the schedule (t < 500, where a retrieval-started sample runs; 0 = uniform), word
 tokens, the input skip x0 = network + g(t) x_t ({input_skip}). Masked x0 MSE, AdamW lr {lr}, batch
@@ -94,7 +94,7 @@ def main() -> None:
     tc = training.get("train_config", {})
     flags = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in tc.items()
                      if k in ("steps", "batch_size", "lr", "lr_schedule", "ema_decay", "hint_drop_prob", "vel_weight", "foot_weight", "text_tokens",
-                              "joint_sampling", "grad_clip", "warmup_steps", "balance_kinds", "accel_weight",
+                              "joint_sampling", "grad_clip", "warmup_steps", "balance_kinds", "accel_weight", "accel_max_t",
                               "low_noise_share"))
     skip = ck.config.input_skip
     if skip:
@@ -112,7 +112,7 @@ def main() -> None:
         total_steps=args.base_steps + training.get("step", 0), ema_decay=tc.get("ema_decay"),
         hint_drop_pct=100 * float(tc.get("hint_drop_prob", 0)), vel_weight=tc.get("vel_weight"),
         foot_weight=tc.get("foot_weight", 0.0), balance_kinds=tc.get("balance_kinds", 0.0),
-        accel_weight=tc.get("accel_weight", 0.0), low_noise_pct=100 * float(tc.get("low_noise_share", 0.0)),
+        accel_weight=tc.get("accel_weight", 0.0), accel_max_t=tc.get("accel_max_t", 1000), low_noise_pct=100 * float(tc.get("low_noise_share", 0.0)),
         input_skip="on" if skip else "off", lr=tc.get("lr"),
         batch_size=tc.get("batch_size"), grad_clip=tc.get("grad_clip"), val_curve=val_curve)
     (tmp / "MODEL_CARD.md").write_text(text)

@@ -15,7 +15,7 @@ OUT=${OUT:-runs/v3}
 ARGS=(--data data/omni_mocap --out "$OUT" --steps "${STEPS:-200000}" --batch-size 32 --lr "${LR:-2e-4}"
       --lr-schedule "${LR_SCHEDULE:-constant}" --warmup-steps 100
       --grad-clip 1.0 --joint-sampling multi --save-every 100 --val-every 400 --keep-every 400 --seed 1
-      --bf16 auto --ema-decay 0.999 --hint-drop-prob 0.2 --vel-weight 1.0 --accel-weight "${ACCEL_WEIGHT:-0}" --foot-weight 30 --balance-kinds "${BALANCE_KINDS:-0.02}" --low-noise-share "${LOW_NOISE_SHARE:-0}" --input-skip on --text-tokens 16
+      --bf16 auto --ema-decay 0.999 --hint-drop-prob 0.2 --vel-weight 1.0 --accel-weight "${ACCEL_WEIGHT:-0}" --accel-max-t "${ACCEL_MAX_T:-1000}" --foot-weight 30 --balance-kinds "${BALANCE_KINDS:-0.02}" --low-noise-share "${LOW_NOISE_SHARE:-0}" --input-skip on --text-tokens 16
       --init-from "${INIT:-omni/weights/default}" --time-limit "${TIME_LIMIT:-120}")
 [ -f "$OUT/training.json" ] && ARGS+=(--resume)
 # bf16 auto: on CUDA only. On CPU it pays only where the CPU has bf16 units (AMX: ~1.5x faster

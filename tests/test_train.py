@@ -284,6 +284,25 @@ def test_accel_loss_penalises_wobble_not_drift():
     assert float(masked_accel_l2(tail, target, torch.arange(10)[None] < 5)) == pytest.approx(0.16, rel=1e-4)
 
 
+def test_accel_max_t_gates_the_acceleration_loss_by_noise_level(tiny_data: Path, tmp_path: Path):
+    """accel_max_t: items noised to t >= it add no acceleration term (the same batch, t and noise)."""
+    def fixed_loss(**kw) -> tuple[float, torch.Tensor]:
+        trainer = Trainer(_cfg(tiny_data, tmp_path / "o", **kw))
+        trainer.model.eval()
+        batch = trainer._to_device(next(trainer._epoch_batches(0, 0)))
+        t = trainer.sample_timesteps(batch["features"].shape[0], torch.Generator().manual_seed(0))
+        with torch.no_grad():
+            return float(trainer.loss(batch, torch.Generator().manual_seed(0))), t
+
+    plain, t = fixed_loss()
+    cut = int(t.min())            # every item of the batch is noised to t >= cut
+    assert cut > 0
+    assert fixed_loss(accel_weight=1.0, accel_max_t=cut)[0] == pytest.approx(plain, rel=1e-6)
+    assert fixed_loss(accel_weight=1.0, accel_max_t=1000)[0] > plain + 1e-6
+    with pytest.raises(ValueError, match="accel_max_t"):
+        _cfg(tiny_data, tmp_path / "o", accel_max_t=0)
+
+
 def test_init_from_grows_word_tokens(tiny_data: Path, tmp_path: Path):
     base = tmp_path / "base"
     train(_cfg(tiny_data, base, steps=1))

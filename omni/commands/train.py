@@ -47,6 +47,8 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="weight of the velocity (frame-difference) loss on the features (0 = off)")
     parser.add_argument("--accel-weight", type=float, default=0.0,
                         help="weight of the acceleration (second-difference) loss on the features (0 = off)")
+    parser.add_argument("--accel-max-t", type=int, default=1000,
+                        help="the acceleration loss only on items noised to t below this (1000 = all)")
     parser.add_argument("--foot-weight", type=float, default=0.0,
                         help="weight of MDM's foot-contact loss (planted feet's displacement, metres²; 0 = off)")
     parser.add_argument("--balance-kinds", type=float, default=0.0,
@@ -76,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
         time_limit=args.time_limit, val_every=args.val_every, val_batches=args.val_batches,
         save_every=args.save_every, seed=args.seed, text_encoder=args.text_encoder,
         progress=not args.no_progress, bf16=args.bf16, ema_decay=args.ema_decay,
-        hint_drop_prob=args.hint_drop_prob, vel_weight=args.vel_weight, accel_weight=args.accel_weight, foot_weight=args.foot_weight,
+        hint_drop_prob=args.hint_drop_prob, vel_weight=args.vel_weight, accel_weight=args.accel_weight,
+        accel_max_t=args.accel_max_t, foot_weight=args.foot_weight,
         text_tokens=args.text_tokens, balance_kinds=args.balance_kinds, low_noise_share=args.low_noise_share,
         input_skip=None if args.input_skip is None else args.input_skip == "on",
         keep_every=args.keep_every,
