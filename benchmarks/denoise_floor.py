@@ -1,7 +1,7 @@
 """The network's noise floor at low noise: how much acceleration its x0 adds to a real clip.
 
     python benchmarks/denoise_floor.py --checkpoints omni/weights/default,runs/v5_history/step_* \
-        --data data/omni_mocap --out docs/results/denoise_floor.json
+        --base-steps 17780 --ensemble 4 --out docs/results/denoise_floor.json [--append]
 
 A retrieval-started sample ends on the network's x0 predictions at small t. Slow actions (a bow,
 a raised hand) come out with 1.3-4x the real clips' acceleration: a mm-scale wobble in every
@@ -66,6 +66,23 @@ def floor(pipe, data: Path, clips: int, ensemble: int, seed: int = 0) -> dict[st
     return out
 
 
+RECIPE = (("low_noise_share", "low-noise share"), ("accel_weight", "accel loss"), ("accel_max_t", "below t"),
+          ("balance_kinds", "kind balance"), ("lr", "lr"), ("steps", "steps"))
+
+
+def recipe(folder: Path) -> str:
+    """The training levers of a run's checkpoint, read from its ``training.json`` (a
+    ``<run>_history/step_N`` snapshot: its run's), e.g. ``low-noise share 0.5, accel loss 2``."""
+    path = folder / "training.json"
+    if not path.is_file() and folder.parent.name.endswith("_history"):
+        path = folder.parent.with_name(folder.parent.name[: -len("_history")]) / "training.json"
+    if not path.is_file():
+        return ""
+    tc = json.loads(path.read_text()).get("train_config", {})
+    off = {"low_noise_share": 0, "accel_weight": 0, "accel_max_t": 1000, "balance_kinds": 0}   # the trainer's defaults
+    return ", ".join(f"{label} {tc[key]:g}" for key, label in RECIPE if key in tc and tc[key] != off.get(key))
+
+
 def main() -> None:
     from omni.pipeline import OmniControlPipeline
 
@@ -75,22 +92,36 @@ def main() -> None:
     ap.add_argument("--clips", type=int, default=4, help="real clips per label")
     ap.add_argument("--ensemble", type=int, default=1, help="also average this many noise draws per t")
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--base-steps", type=int, default=0,
+                    help="steps of the model a fine-tuned checkpoint (meta.init_from) started from")
+    ap.add_argument("--append", action="store_true",
+                    help="keep the rows already in --out (a checkpoint measured there is not measured again)")
     args = ap.parse_args()
     torch.set_num_threads(1)
     folders = [p for pattern in args.checkpoints.split(",") for p in sorted(glob.glob(pattern))]
     if not folders:
         raise SystemExit(f"--checkpoints: nothing matches {args.checkpoints!r}")
     rows = []
-    for folder in folders:
+    if args.append and args.out.is_file():   # same clips and noise draws: earlier rows stay comparable
+        old = json.loads(args.out.read_text())
+        if (old["clips"], old["ensemble"], old.get("base_steps", 0)) != (args.clips, args.ensemble, args.base_steps):
+            raise SystemExit(f"--append: {args.out} was measured with --clips {old['clips']} --ensemble "
+                             f"{old['ensemble']} --base-steps {old.get('base_steps', 0)}; rerun with those")
+        rows = old["rows"]
+    measured = {r["checkpoint"] for r in rows}
+    for folder in (f for f in folders if f not in measured):
         pipe = OmniControlPipeline.from_pretrained(folder)
-        row = {"checkpoint": folder, "trained_steps": int(pipe.meta.get("trained_steps", 0)),
+        steps = int(pipe.meta.get("trained_steps", 0))
+        if "init_from" in pipe.meta and "base_trained_steps" not in pipe.meta:  # a run's snapshot
+            steps += args.base_steps
+        row = {"checkpoint": folder, "trained_steps": steps, "recipe": recipe(Path(folder)),
                "labels": floor(pipe, args.data, args.clips, args.ensemble)}
         rows.append(row)
         print(folder, " ".join(f"{lab}:" + "/".join(f"{v['accel_ratio']:.1f}" for v in r.values())
                                for lab, r in row["labels"].items()), flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"noise_levels": NOISE_LEVELS, "cfg_scale": CFG_SCALE, "clips": args.clips,
-                                    "ensemble": args.ensemble, "rows": rows}, indent=1) + "\n")
+                                    "ensemble": args.ensemble, "base_steps": args.base_steps, "rows": rows}, indent=1) + "\n")
 
 
 if __name__ == "__main__":

@@ -144,14 +144,17 @@ def floor_section(d: dict) -> list[str]:
     labels = list(d["rows"][0]["labels"]) if d["rows"] else []
     out = ["## The network's noise floor at low noise", "",
            "`.venv/bin/python benchmarks/denoise_floor.py --checkpoints " + ",".join(r["checkpoint"] for r in d["rows"])
-           + f" --clips {d['clips']} --ensemble {d['ensemble']} --out docs/results/denoise_floor.json` — real clips "
+           + f" --clips {d['clips']} --ensemble {d['ensemble']} --base-steps {d.get('base_steps', 0)} "
+           "--out docs/results/denoise_floor.json` — real clips "
            "of each label noised to t and denoised in one pass (CFG "
            f"{d['cfg_scale']}, the label's words): the x0 prediction's mean joint acceleration over the clip's own "
            "(1 = the clip's). A sample started from a retrieved clip ends on such predictions, so a static pose "
-           "comes out wobbling.", "",
-           *_header("checkpoint", "steps", *(f"{lab} t={t}" for lab in labels for t in keys[1:3]))]
+           "comes out wobbling. The runs/ folders are training runs (their levers read from each run's "
+           "training.json) and copies of earlier shipped models, kept beside the repository, not in it.", "",
+           *_header("checkpoint", "steps", "its run's training levers", *(f"{lab} t={t}" for lab in labels
+                                                                           for t in keys[1:3]))]
     for r in d["rows"]:
-        out.append(f"| {r['checkpoint']} | {r['trained_steps']} | " + " | ".join(
+        out.append(f"| {r['checkpoint']} | {r['trained_steps']} | {r.get('recipe') or '–'} | " + " | ".join(
             _f(r["labels"][lab][t]["accel_ratio"], 1) for lab in labels for t in keys[1:3]) + " |")
     if d["ensemble"] > 1 and d["rows"]:
         r, t, k = d["rows"][0], keys[2], d["ensemble"]
