@@ -16,7 +16,6 @@ fixed error of its own.
 from __future__ import annotations
 
 import argparse
-import glob
 import json
 import sys
 from pathlib import Path
@@ -25,6 +24,8 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from training_curve import checkpoint_args, checkpoint_folders, total_steps  # noqa: E402
 
 LABELS = ("bow", "raise_left", "raise_both", "byebye", "wave_right", "walk", "run", "kick", "punch")
 NOISE_LEVELS = (0, 10, 50, 200)
@@ -87,20 +88,12 @@ def main() -> None:
     from omni.pipeline import OmniControlPipeline
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--checkpoints", required=True, help="comma-separated folders (globs allowed)")
-    ap.add_argument("--data", type=Path, default=Path("data/omni_mocap"))
+    checkpoint_args(ap)
     ap.add_argument("--clips", type=int, default=4, help="real clips per label")
     ap.add_argument("--ensemble", type=int, default=1, help="also average this many noise draws per t")
-    ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--base-steps", type=int, default=0,
-                    help="steps of the model a fine-tuned checkpoint (meta.init_from) started from")
-    ap.add_argument("--append", action="store_true",
-                    help="keep the rows already in --out (a checkpoint measured there is not measured again)")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    folders = [p for pattern in args.checkpoints.split(",") for p in sorted(glob.glob(pattern))]
-    if not folders:
-        raise SystemExit(f"--checkpoints: nothing matches {args.checkpoints!r}")
+    folders = checkpoint_folders(args.checkpoints)
     rows = []
     if args.append and args.out.is_file():   # same clips and noise draws: earlier rows stay comparable
         old = json.loads(args.out.read_text())
@@ -111,10 +104,7 @@ def main() -> None:
     measured = {r["checkpoint"] for r in rows}
     for folder in (f for f in folders if f not in measured):
         pipe = OmniControlPipeline.from_pretrained(folder)
-        steps = int(pipe.meta.get("trained_steps", 0))
-        if "init_from" in pipe.meta and "base_trained_steps" not in pipe.meta:  # a run's snapshot
-            steps += args.base_steps
-        row = {"checkpoint": folder, "trained_steps": steps, "recipe": recipe(Path(folder)),
+        row = {"checkpoint": folder, "trained_steps": total_steps(pipe, args.base_steps), "recipe": recipe(Path(folder)),
                "labels": floor(pipe, args.data, args.clips, args.ensemble)}
         rows.append(row)
         print(folder, " ".join(f"{lab}:" + "/".join(f"{v['accel_ratio']:.1f}" for v in r.values())

@@ -74,20 +74,42 @@ def prompt_quality(pipe, seeds: int = 2, preset: str = "fast", **options) -> dic
             "foot_skating": float(np.mean(skate)), "s_per_sample": (time.perf_counter() - t0) / len(passed)}
 
 
-def main() -> None:
-    from omni.pipeline import OmniControlPipeline
-
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def checkpoint_args(ap: argparse.ArgumentParser) -> None:
+    """The options every per-checkpoint curve takes (this one, denoise_floor.py)."""
     ap.add_argument("--checkpoints", required=True, help="comma-separated folders (globs allowed)")
     ap.add_argument("--data", type=Path, default=Path("data/omni_mocap"))
     ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--png", type=Path, default=None)
     ap.add_argument("--base-steps", type=int, default=0,
                     help="steps of the model a fine-tuned checkpoint (meta.init_from) started from")
     ap.add_argument("--append", action="store_true",
                     help="keep the rows already in --out (a checkpoint measured there is not measured again)")
+
+
+def checkpoint_folders(spec: str) -> list[str]:
+    """``--checkpoints``: comma-separated folders, globs expanded in sorted order."""
+    folders = [p for pattern in spec.split(",") for p in sorted(glob.glob(pattern))]
+    if not folders:
+        raise SystemExit(f"--checkpoints: nothing matches {spec!r}")
+    return folders
+
+
+def total_steps(pipe, base_steps: int) -> int:
+    """A checkpoint's training steps from the lineage's start: a run's snapshot (``init_from``
+    in its meta, not a shipped folder) counts from the model it was fine-tuned from."""
+    steps = int(pipe.meta.get("trained_steps", 0))
+    if "init_from" in pipe.meta and "base_trained_steps" not in pipe.meta:
+        steps += base_steps
+    return steps
+
+
+def main() -> None:
+    from omni.pipeline import OmniControlPipeline
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    checkpoint_args(ap)
+    ap.add_argument("--png", type=Path, default=None)
     args = ap.parse_args()
-    folders = [p for pattern in args.checkpoints.split(",") for p in sorted(glob.glob(pattern))]
+    folders = checkpoint_folders(args.checkpoints)
     rows = []
     if args.append and args.out.is_file():   # same clips, noise and prompts: earlier rows stay comparable
         rows = [{**r, "x0_mse": {int(t): v for t, v in r["x0_mse"].items()}}
@@ -97,10 +119,7 @@ def main() -> None:
         if folder in measured:
             continue
         pipe = OmniControlPipeline.from_pretrained(folder)
-        steps = int(pipe.meta.get("trained_steps", 0))
-        if "init_from" in pipe.meta and "base_trained_steps" not in pipe.meta:  # a run's snapshot
-            steps += args.base_steps
-        row = {"checkpoint": folder, "steps": steps,
+        row = {"checkpoint": folder, "steps": total_steps(pipe, args.base_steps),
                "x0_mse": denoising_mse(pipe, args.data), **prompt_quality(pipe)}
         rows.append(row)
         print(json.dumps(row), flush=True)
