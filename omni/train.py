@@ -141,9 +141,9 @@ def masked_velocity_l2(pred: Tensor, target: Tensor, frame_mask: Tensor) -> Tens
 
 def masked_accel_l2(pred: Tensor, target: Tensor, frame_mask: Tensor) -> Tensor:
     """``masked_l2`` of the second differences (triples of valid frames only). At low noise the
-    network's x0 error is nearly white in time (its second differences' MSE 2.5x its own, white
-    noise 6x vs a smooth error's ~0): this weights that wobble ~4x more than the velocity loss
-    does relative to the motion's own (low-frequency) content."""
+    network's x0 error is close to white in time (val batches at t < 100, the shipped model: the
+    second differences' MSE is 2.5x the x0 MSE; white noise gives 6x, a smooth error ~0), so this
+    term weighs that wobble far more than the motion's own low-frequency content."""
     d2 = lambda x: x[:, 2:] - 2 * x[:, 1:-1] + x[:, :-2]   # noqa: E731
     return masked_l2(d2(pred), d2(target), frame_mask[:, 2:] & frame_mask[:, 1:-1] & frame_mask[:, :-2])
 

@@ -7,8 +7,11 @@
 # then runs/v3 = INIT=runs/v2 with the input skip grown (--input-skip on), then runs/v4 = the
 # shipped model annealed: LR=6e-5 LR_SCHEDULE=cosine STEPS=1800 (the learning rate decays to 0),
 # then runs/v5 = a second cosine cycle on rare kinds at low noise: LR=6e-5 LR_SCHEDULE=cosine
-# STEPS=1800 BALANCE_KINDS=0.08 LOW_NOISE_SHARE=0.5 (BALANCE_KINDS / LOW_NOISE_SHARE default to
-# the earlier runs' 0.02 / 0).
+# STEPS=1800 BALANCE_KINDS=0.08 LOW_NOISE_SHARE=0.5 (not shipped: x0 MSE at t <= 500 down 5-7 %,
+# the same probes, slow actions' acceleration up ~10 %), and runs/v5acc / runs/v5acclow = v5 with
+# ACCEL_WEIGHT=2 (and ACCEL_MAX_T=200), stopped at 560 / 400 steps: the noise floor down ~20 %,
+# walks damped (docs/RESULTS.md). BALANCE_KINDS / LOW_NOISE_SHARE / ACCEL_* default to the shipped
+# model's recipe (0.02 / 0 / off).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-runs/v3}
