@@ -29,7 +29,13 @@ from training_curve import checkpoint_args, checkpoint_folders, total_steps  # n
 
 LABELS = ("bow", "raise_left", "raise_both", "byebye", "wave_right", "walk", "run", "kick", "punch")
 NOISE_LEVELS = (0, 10, 50, 200)
-CFG_SCALE = 2.5   # the presets' classifier-free guidance scale
+
+
+def cfg_scale() -> float:
+    """The default preset's classifier-free guidance scale (what a sample's last steps use)."""
+    from omni.sampling import SAMPLING_PRESETS
+
+    return SAMPLING_PRESETS["default"].cfg_scale
 
 
 @torch.no_grad()
@@ -38,12 +44,11 @@ def floor(pipe, data: Path, clips: int, ensemble: int, seed: int = 0) -> dict[st
     from omni.diffusion import ClassifierFreeDenoiser
     from omni.eval.quality import load_clips, load_joints, reference_clips
     from omni.eval.smoothness import mean_acceleration
-    from omni.motion.representation import features_to_joints, joints_to_features
+    from omni.motion.representation import joints_to_features
     import omni.motion.skeleton as sk
 
     diffusion = pipe.diffusion(1000)
     gen = torch.Generator().manual_seed(seed)
-    decode = lambda x: features_to_joints(pipe.feature_norm.denormalize(x))[0].numpy()   # noqa: E731
     out: dict[str, dict[str, dict[str, float]]] = {}
     for lab, (_, refs) in reference_clips(load_clips(data), LABELS).items():
         rows: dict[str, list[tuple[float, float]]] = {}
@@ -52,15 +57,15 @@ def floor(pipe, data: Path, clips: int, ensemble: int, seed: int = 0) -> dict[st
             x = torch.as_tensor(pipe.feature_norm.normalize(joints_to_features(joints)), dtype=torch.float32)[None]
             empty = torch.zeros(1, x.shape[1], sk.NUM_JOINTS, 3)
             denoiser = ClassifierFreeDenoiser(pipe.model, pipe.encode_text(lab.replace("_", " ")), empty,
-                                              empty.bool(), scale=CFG_SCALE)
-            real_accel = float(mean_acceleration(decode(x)).mean())
+                                              empty.bool(), scale=cfg_scale())
+            real_accel = float(mean_acceleration(pipe.decode(x).numpy()).mean())
             for t in NOISE_LEVELS:
                 tt = torch.tensor([t])
                 for k in sorted({1, ensemble}):
                     x0 = sum(denoiser(diffusion.q_sample(x, tt, torch.randn(x.shape, generator=gen)), tt)
                              for _ in range(k)) / k
                     key = f"{t}" if k == 1 else f"{t}x{k}"
-                    rows.setdefault(key, []).append((float(mean_acceleration(decode(x0)).mean()) / real_accel,
+                    rows.setdefault(key, []).append((float(mean_acceleration(pipe.decode(x0).numpy()).mean()) / real_accel,
                                                      float(((x0 - x) ** 2).mean())))
         out[lab] = {key: {"accel_ratio": float(np.mean([r[0] for r in v])), "x0_mse": float(np.mean([r[1] for r in v]))}
                     for key, v in rows.items()}
@@ -79,9 +84,14 @@ def recipe(folder: Path) -> str:
         path = folder.parent.with_name(folder.parent.name[: -len("_history")]) / "training.json"
     if not path.is_file():
         return ""
+    from dataclasses import fields
+
+    from omni.train import TrainConfig
+
     tc = json.loads(path.read_text()).get("train_config", {})
-    off = {"low_noise_share": 0, "accel_weight": 0, "accel_max_t": 1000, "balance_kinds": 0}   # the trainer's defaults
-    return ", ".join(f"{label} {tc[key]:g}" for key, label in RECIPE if key in tc and tc[key] != off.get(key))
+    off = {f.name: f.default for f in fields(TrainConfig)}   # a lever at the trainer's default is off
+    return ", ".join(f"{label} {tc[key]:g}" for key, label in RECIPE
+                     if key in tc and (key in ("lr", "steps") or tc[key] != off[key]))
 
 
 def main() -> None:
@@ -110,7 +120,7 @@ def main() -> None:
         print(folder, " ".join(f"{lab}:" + "/".join(f"{v['accel_ratio']:.1f}" for v in r.values())
                                for lab, r in row["labels"].items()), flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"noise_levels": NOISE_LEVELS, "cfg_scale": CFG_SCALE, "clips": args.clips,
+    args.out.write_text(json.dumps({"noise_levels": NOISE_LEVELS, "cfg_scale": cfg_scale(), "clips": args.clips,
                                     "ensemble": args.ensemble, "base_steps": args.base_steps, "rows": rows}, indent=1) + "\n")
 
 

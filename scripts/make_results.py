@@ -140,7 +140,7 @@ def curve_section(d: dict) -> list[str]:
 
 def floor_section(d: dict) -> list[str]:
     """benchmarks/denoise_floor.py: the x0 prediction's acceleration over the real clip's, per label."""
-    keys = [str(t) for t in d["noise_levels"]]
+    shown = ("10", "50")   # the last DDIM steps' noise levels (t=0 is near 1x everywhere, t=200 early)
     labels = list(d["rows"][0]["labels"]) if d["rows"] else []
     out = ["## The network's noise floor at low noise", "",
            "`.venv/bin/python benchmarks/denoise_floor.py --checkpoints " + ",".join(r["checkpoint"] for r in d["rows"])
@@ -152,12 +152,12 @@ def floor_section(d: dict) -> list[str]:
            "comes out wobbling. The runs/ folders are training runs (their levers read from each run's "
            "training.json) and copies of earlier shipped models, kept beside the repository, not in it.", "",
            *_header("checkpoint", "steps", "its run's training levers", *(f"{lab} t={t}" for lab in labels
-                                                                           for t in keys[1:3]))]
+                                                                           for t in shown))]
     for r in d["rows"]:
         out.append(f"| {r['checkpoint']} | {r['trained_steps']} | {r.get('recipe') or '–'} | " + " | ".join(
-            _f(r["labels"][lab][t]["accel_ratio"], 1) for lab in labels for t in keys[1:3]) + " |")
+            _f(r["labels"][lab][t]["accel_ratio"], 1) for lab in labels for t in shown) + " |")
     if d["ensemble"] > 1 and d["rows"]:
-        r, t, k = d["rows"][0], keys[2], d["ensemble"]
+        r, t, k = d["rows"][0], shown[-1], d["ensemble"]
         one = {lab: r["labels"][lab][t]["accel_ratio"] for lab in labels}
         many = {lab: r["labels"][lab][f"{t}x{k}"]["accel_ratio"] for lab in labels}
         # a noise passed through falls as 1/sqrt(k) when k draws are averaged; a fixed error stays
