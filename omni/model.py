@@ -25,6 +25,10 @@ from torch import Tensor, nn
 from omni.motion.skeleton import FEATURE_DIM, MAX_FRAMES, NUM_JOINTS
 
 PE_MAX_LEN = 5000  # the official table length; its rows also embed the diffusion step t < 5000
+# Blur widths in frames. A Gaussian of sigma frames at 20 fps keeps half the power at 2.65 / sigma
+# Hz: 5.3, 2.65, 1.3, 0.66 Hz. The narrowest matters most: white noise's acceleration power grows
+# as f^4, so the 5-10 Hz band holds ~97 % of it, and a walk's steps (~2 Hz) pass it unharmed.
+SKIP_SMOOTHING_SIGMAS = (0.5, 1.0, 2.0, 4.0)
 PE_BUFFER_KEYS = (
     "sequence_pos_encoder.pe",
     "embed_timestep.sequence_pos_encoder.pe",
@@ -63,10 +67,22 @@ class ModelConfig:
     # while the input itself is 0.0003 ... 0.03 from x0 at t <= 100); the skip lets low noise
     # keep what the input already holds. False = the official network.
     input_skip: bool = False
+    # Smoothed skip (ours): the skip's input becomes x_t + sum_k a_k * (G_k * x_t - x_t), G_k a
+    # Gaussian blur along time (SKIP_SMOOTHING_SIGMAS frames) and a_k per frame and feature, read
+    # by a zero-initialised linear layer from the frame's last hidden state. With the plain skip a
+    # low-t x0 carries the input's white noise (denoise_floor.py: a raised hand's x0 has 13x the
+    # clip's acceleration at t = 10, and averaging K noise draws shrinks the excess as 1/sqrt(K));
+    # the network would have to output the noise's negative to cancel it. The blur removes it, and
+    # since the network chooses how much per frame, a calm pose can be smoothed while a walk keeps
+    # its steps (gates read from t alone, one filter for all motion, damped walks to 0.79x).
+    skip_smoothing: bool = False
 
     def __post_init__(self) -> None:
-        if not isinstance(self.input_skip, bool):
-            raise ValueError(f"ModelConfig.input_skip must be True or False, got {self.input_skip!r}")
+        for name in ("input_skip", "skip_smoothing"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"ModelConfig.{name} must be True or False, got {getattr(self, name)!r}")
+        if self.skip_smoothing and not self.input_skip:
+            raise ValueError("ModelConfig.skip_smoothing smooths the input skip: it needs input_skip=True")
         for name in ("latent_dim", "num_layers", "num_heads", "ff_size", "text_dim",
                      "num_features", "num_joints", "max_frames"):
             value = getattr(self, name)
@@ -261,6 +277,26 @@ class TransformerEncoder(nn.Module):
         ])
 
 
+def gaussian_blurs(x: Tensor, frames_valid: Tensor, sigmas: tuple[float, ...]) -> list[Tensor]:
+    """Each ``sigma``'s Gaussian blur of ``x`` [B, T, F] along time, over valid frames only.
+
+    A normalised convolution: blur(x * m) / blur(m) with ``m = frames_valid`` [B, T], so padded
+    frames contribute nothing and the ends are averages of the frames that exist (no pull to 0).
+    """
+    b, n, f = x.shape
+    m = frames_valid.to(x.dtype).unsqueeze(1)                                # [B, 1, T]
+    xm = (x.transpose(1, 2) * m).reshape(b * f, 1, n)                        # [B*F, 1, T]
+    out = []
+    for sigma in sigmas:
+        r = int(math.ceil(3 * sigma))
+        taps = torch.exp(-0.5 * (torch.arange(-r, r + 1, device=x.device, dtype=x.dtype) / sigma) ** 2)
+        kernel = (taps / taps.sum()).view(1, 1, -1)
+        weight = F.conv1d(m, kernel, padding=r).clamp_min(1e-6)              # [B, 1, T]
+        blurred = F.conv1d(xm, kernel, padding=r).view(b, f, n) / weight
+        out.append(blurred.transpose(1, 2))
+    return out
+
+
 def _zero_module(module: nn.Module) -> nn.Module:
     for p in module.parameters():
         nn.init.zeros_(p)
@@ -305,6 +341,8 @@ class CMDM(nn.Module):
             self.c_text_token_pos = nn.Parameter(torch.randn(config.text_tokens, d) * 0.02)
         if config.input_skip:
             self.skip_gate = _zero_module(nn.Linear(d, config.num_features))
+        if config.skip_smoothing:
+            self.skip_smooth = _zero_module(nn.Linear(d, len(SKIP_SMOOTHING_SIGMAS) * config.num_features))
         if config.init_control_from_base:
             self.init_control_from_base()
 
@@ -430,9 +468,15 @@ class CMDM(nn.Module):
                                              self.zero_convs):
             c = c_layer(c, c_mask)
             s = layer(s, s_mask) + zero_conv(c)
-        out = self.output_process(s[:, s.shape[1] - n:])
+        hidden = s[:, s.shape[1] - n:]
+        out = self.output_process(hidden)
         if cfg.input_skip:
-            out = out + self.skip_gate(t_emb).unsqueeze(1) * x_t
+            skip = x_t
+            if cfg.skip_smoothing:
+                gates = self.skip_smooth(hidden).view(b, n, len(SKIP_SMOOTHING_SIGMAS), cfg.num_features)
+                for k, blurred in enumerate(gaussian_blurs(x_t, frames_valid, SKIP_SMOOTHING_SIGMAS)):
+                    skip = skip + gates[:, :, k] * (blurred - x_t)
+            out = out + self.skip_gate(t_emb).unsqueeze(1) * skip
         return out
 
     def _check_inputs(self, x_t: Tensor, t: Tensor, text_emb: Tensor | None, hint: Tensor | None,

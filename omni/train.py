@@ -79,6 +79,10 @@ class TrainConfig:
     keep_every: int = 0           # also keep a weights-only copy every N steps in <out>_history/ (curves)
     balance_kinds: float = 0.0    # repeat-factor threshold balancing kinds of motion (0 = off; loader.kind_repeats)
     input_skip: bool | None = None  # grow the input skip (ModelConfig.input_skip); None = the model's
+    skip_smoothing: bool | None = None  # grow the skip's blur gates (ModelConfig.skip_smoothing); None = the model's
+    # train only the input skip's gates (g and the blur gates), the network frozen: a fast fit
+    # (the frozen network's backward pass is skipped) of a newly grown skip before joint training
+    fit_skip_only: bool = False
     # share of items whose t is drawn from the lower half [0, T/2) instead of [0, T): the regime a
     # retrieval-started sample (init strength 0.5) runs in, where the network damps rare kinds
     low_noise_share: float = 0.0
@@ -309,8 +313,15 @@ class Trainer:
             self.ema = copy.deepcopy(self.model).eval().requires_grad_(False)
         # The skip gate starts at zero and must reach ~1 at low noise: its own, larger step size
         # (at lr 2e-4 Adam would need thousands of steps to move a weight by 0.5).
-        gate = [p for n, p in self.model.named_parameters() if n.startswith("skip_gate.")]
-        rest = [p for n, p in self.model.named_parameters() if not n.startswith("skip_gate.")]
+        gated = ("skip_gate.", "skip_smooth.")
+        if cfg.fit_skip_only:
+            if not self.model_config.input_skip:
+                raise ValueError("fit_skip_only trains the input skip's gates: the model has no input skip "
+                                 "(grow one with input_skip=True)")
+            for n, p in self.model.named_parameters():
+                p.requires_grad_(n.startswith(gated))
+        gate = [p for n, p in self.model.named_parameters() if n.startswith(gated)]
+        rest = [p for n, p in self.model.named_parameters() if not n.startswith(gated)]
         groups = [{"params": rest, "lr_scale": 1.0}] + ([{"params": gate, "lr_scale": SKIP_GATE_LR_SCALE}] if gate else [])
         self.optimizer = torch.optim.AdamW(groups, lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.diffusion = GaussianDiffusion(num_timesteps=1000, schedule="cosine")
@@ -352,6 +363,8 @@ class Trainer:
                 mc = replace(mc, text_tokens=cfg.text_tokens)
             if cfg.input_skip is not None:
                 mc = replace(mc, input_skip=cfg.input_skip)
+            if cfg.skip_smoothing is not None:
+                mc = replace(mc, skip_smoothing=cfg.skip_smoothing)
             return CMDM(mc), mc, cfg.text_encoder, None, None, {}
         src = cfg.init_from
         if src.is_dir():  # one of our checkpoint folders: its config, stats and text encoder
@@ -359,18 +372,19 @@ class Trainer:
             meta = {"init_from": str(src)}
             tokens = ck.config.text_tokens if cfg.text_tokens is None else cfg.text_tokens
             skip = ck.config.input_skip if cfg.input_skip is None else cfg.input_skip
-            if (tokens, skip) == (ck.config.text_tokens, ck.config.input_skip):
+            smooth = ck.config.skip_smoothing if cfg.skip_smoothing is None else cfg.skip_smoothing
+            if (tokens, skip, smooth) == (ck.config.text_tokens, ck.config.input_skip, ck.config.skip_smoothing):
                 return ck.model.train(), ck.config, ck.text_encoder_name, ck.feature_norm, ck.hint_norm, meta
-            # Grow (or drop) the word-token path / the input skip: every shared weight comes from
-            # the checkpoint, the token projections and the skip gate start fresh.
-            mc = replace(ck.config, text_tokens=tokens, input_skip=skip)
+            # Grow (or drop) the word-token path / the input skip / its blur gates: every shared
+            # weight comes from the checkpoint, the token projections and the gates start fresh.
+            mc = replace(ck.config, text_tokens=tokens, input_skip=skip, skip_smoothing=smooth)
             model = CMDM(mc)
             missing, unexpected = model.load_state_dict(ck.model.state_dict(), strict=False)
-            grown = ("text_token", "skip_gate")
+            grown = ("text_token", "skip_gate", "skip_smooth")
             fresh = sorted(k for k in missing if not any(g in k for g in grown))
             if fresh or any(not any(g in k for g in grown) for k in unexpected):
-                raise ValueError(f"init_from {src}: cannot adapt to text_tokens={tokens}, input_skip={skip}: "
-                                 f"missing {fresh[:5]}, unexpected {unexpected[:5]}")
+                raise ValueError(f"init_from {src}: cannot adapt to text_tokens={tokens}, input_skip={skip}, "
+                                 f"skip_smoothing={smooth}: missing {fresh[:5]}, unexpected {unexpected[:5]}")
             meta["init_fresh_keys"] = sorted(missing)
             return model.train(), mc, ck.text_encoder_name, ck.feature_norm, ck.hint_norm, meta
         if src.suffix == ".pt":  # the released OmniControl model (CLIP text, HumanML3D stats = the data's)

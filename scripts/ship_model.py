@@ -50,7 +50,8 @@ trainer): EMA of the weights (decay {ema_decay}), {hint_drop_pct:.0f} % of items
 acceleration loss (weight {accel_weight} on items noised to t < {accel_max_t}; 0 = off), MDM's foot-contact loss (weight {foot_weight}; 0 = off),
 kind balancing (repeat-factor threshold {balance_kinds}; 0 = off), {low_noise_pct:.0f} % of items noised to
 the lower half of the schedule (t < 500, where a retrieval-started sample runs; 0 = uniform), word
-tokens, the input skip x0 = network + g(t) x_t ({input_skip}). Masked x0 MSE, AdamW lr {lr}, batch
+tokens, the input skip x0 = network + g(t) x_t ({input_skip}) with per-feature time-blur gates on its
+input, so a low-noise x0 drops the input's white noise instead of passing it through ({skip_smoothing}). Masked x0 MSE, AdamW lr {lr}, batch
 {batch_size}, grad clip {grad_clip}, text dropout 0.1 per branch, multi-joint hints. Validation loss
 (the training objective's terms at t uniform over the schedule, EMA weights): {val_curve}.
 
@@ -99,6 +100,8 @@ def main() -> None:
     skip = ck.config.input_skip
     if skip:
         flags += " --input-skip on"
+    if ck.config.skip_smoothing:
+        flags += " --skip-smoothing on"
     hist = [h for h in training.get("history", []) if "val_loss" in h]
     val_curve = ", ".join(f"{h['val_loss']:.4f} @ {h['step']}" for h in hist[:: max(1, len(hist) // 6)]) or "–"
     mb = lambda p: p.stat().st_size / 2 ** 20  # noqa: E731
@@ -113,7 +116,7 @@ def main() -> None:
         hint_drop_pct=100 * float(tc.get("hint_drop_prob", 0)), vel_weight=tc.get("vel_weight"),
         foot_weight=tc.get("foot_weight", 0.0), balance_kinds=tc.get("balance_kinds", 0.0),
         accel_weight=tc.get("accel_weight", 0.0), accel_max_t=tc.get("accel_max_t", 1000), low_noise_pct=100 * float(tc.get("low_noise_share", 0.0)),
-        input_skip="on" if skip else "off", lr=tc.get("lr"),
+        input_skip="on" if skip else "off", skip_smoothing="on" if ck.config.skip_smoothing else "off", lr=tc.get("lr"),
         batch_size=tc.get("batch_size"), grad_clip=tc.get("grad_clip"), val_curve=val_curve)
     (tmp / "MODEL_CARD.md").write_text(text)
     size = sum(mb(p) for p in tmp.iterdir())

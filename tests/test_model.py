@@ -11,7 +11,7 @@ import torch
 
 from omni.checkpoint import (DEFAULT_CHECKPOINT_DIR, convert_official, load_checkpoint, load_official_state_dict,
                              load_trainer_state, save_checkpoint)
-from omni.model import CMDM, PE_BUFFER_KEYS, ModelConfig
+from omni.model import CMDM, PE_BUFFER_KEYS, SKIP_SMOOTHING_SIGMAS, ModelConfig, gaussian_blurs
 from omni.motion.normalization import FeatureNorm, HintNorm
 from omni.text import ClipTextEncoder, MiniLMEncoder, clip_token_ids, get_text_encoder, shared_text_encoder
 
@@ -405,3 +405,40 @@ def test_input_skip_starts_as_the_plain_network_and_is_validated():
     assert "skip_gate.weight" not in CMDM(ModelConfig.official()).state_dict()
     with pytest.raises(ValueError, match="input_skip"):
         ModelConfig(input_skip="yes")
+
+
+def test_skip_smoothing_starts_as_the_plain_skip_and_blurs_only_real_frames():
+    """ModelConfig.skip_smoothing: the blur gates (a zero-initialised layer on each frame's last
+    hidden state) leave the skip model's output unchanged; a gate of 1 on a blur makes the skip
+    carry that blur of x_t, computed over the frames that exist (padding changes nothing on real
+    frames, a constant stays constant)."""
+    torch.manual_seed(0)
+    cfg = replace(ModelConfig.tiny(), input_skip=True, use_padding_mask=True)
+    skip = CMDM(cfg).eval()
+    smooth = CMDM(replace(cfg, skip_smoothing=True)).eval()
+    missing, unexpected = smooth.load_state_dict(skip.state_dict(), strict=False)
+    assert set(missing) == {"skip_smooth.weight", "skip_smooth.bias"} and not unexpected
+    x, t = torch.randn(2, 40, 263), torch.tensor([5, 900])
+    with torch.no_grad():
+        skip.skip_gate.bias.fill_(1.0)
+        smooth.skip_gate.bias.fill_(1.0)
+        assert torch.equal(skip(x, t), smooth(x, t))
+        last = len(SKIP_SMOOTHING_SIGMAS) - 1
+        smooth.skip_smooth.bias.view(len(SKIP_SMOOTHING_SIGMAS), -1)[last].fill_(1.0)
+        valid = torch.ones(2, 40, dtype=torch.bool)
+        blurred = gaussian_blurs(x, valid, SKIP_SMOOTHING_SIGMAS)[last]
+        assert torch.allclose(smooth(x, t) - skip(x, t), blurred - x, atol=1e-5)
+        # white noise loses most of its power in the widest blur; its second difference far more
+        assert blurred.var() < 0.15 * x.var()
+        assert blurred.diff(2, dim=1).var() < 0.01 * x.diff(2, dim=1).var()
+        # padded frames: the real frames' output equals that of the trimmed batch
+        frames = torch.arange(40)[None] < torch.tensor([[40], [25]])
+        padded = smooth(x, t, frame_mask=frames)
+        assert torch.allclose(padded[1, :25], smooth(x[1:, :25], t[1:])[0], atol=1e-5)
+        flat = torch.full((1, 30, 263), 0.7)
+        assert all(torch.allclose(b, flat) for b in gaussian_blurs(flat, torch.ones(1, 30, dtype=torch.bool),
+                                                                    SKIP_SMOOTHING_SIGMAS))
+    with pytest.raises(ValueError, match="needs input_skip"):
+        ModelConfig(skip_smoothing=True)
+    with pytest.raises(ValueError, match="skip_smoothing"):
+        ModelConfig(input_skip=True, skip_smoothing=1)

@@ -337,6 +337,44 @@ def test_init_from_grows_the_input_skip(tiny_data: Path, tmp_path: Path):
     assert load_checkpoint(tmp_path / "skip").config.input_skip
 
 
+def test_init_from_grows_the_skip_smoothing(tiny_data: Path, tmp_path: Path):
+    """--skip-smoothing on, from a model with an input skip: the blur gates start at zero (the
+    same output), learn in the skip gate's fast group, and a training step moves them; without
+    an input skip the grown model is refused by its config."""
+    base = tmp_path / "base"
+    train(_cfg(tiny_data, base, input_skip=True, steps=2))
+    tr = Trainer(_cfg(tiny_data, tmp_path / "smooth", init_from=base, skip_smoothing=True, steps=1))
+    assert tr.model_config.skip_smoothing and set(tr.init_meta["init_fresh_keys"]) == {
+        "skip_smooth.weight", "skip_smooth.bias"}
+    ref = load_checkpoint(base).model.eval()
+    x, t = torch.randn(2, 40, 263), torch.tensor([3, 700])
+    with torch.no_grad():
+        assert torch.equal(ref(x, t), tr.model.eval()(x, t))
+    fast = [g for g in tr.optimizer.param_groups if g["lr_scale"] > 1][0]["params"]
+    assert any(p is tr.model.skip_smooth.bias for p in fast)
+    tr.train_step(next(tr._batches()))
+    assert tr.model.skip_smooth.bias.abs().max() > 0
+    with pytest.raises(ValueError, match="needs input_skip"):
+        Trainer(_cfg(tiny_data, tmp_path / "bad", init_from=base, input_skip=False, skip_smoothing=True, steps=1))
+
+
+def test_fit_skip_only_moves_the_gates_and_nothing_else(tiny_data: Path, tmp_path: Path):
+    """--fit-skip-only: a step changes the skip's gates and leaves every network weight as it
+    was; a model without an input skip is refused with the reason."""
+    base = tmp_path / "base"
+    train(_cfg(tiny_data, base, input_skip=True, steps=2))
+    tr = Trainer(_cfg(tiny_data, tmp_path / "fit", init_from=base, skip_smoothing=True, fit_skip_only=True, steps=1))
+    before = {k: v.clone() for k, v in tr.model.state_dict().items()}
+    tr.train_step(next(tr._batches()))
+    changed = {k for k, v in tr.model.state_dict().items() if not torch.equal(v, before[k])}
+    assert changed and all(k.startswith(("skip_gate.", "skip_smooth.")) for k in changed)
+    assert "skip_smooth.bias" in changed
+    plain = tmp_path / "plain"
+    train(_cfg(tiny_data, plain, steps=1))
+    with pytest.raises(ValueError, match="fit_skip_only.*no input skip"):
+        Trainer(_cfg(tiny_data, tmp_path / "bad", init_from=plain, fit_skip_only=True, steps=1))
+
+
 def test_foot_contact_loss_measures_planted_feet_sliding(reference_dir: Path):
     """MDM's foot-contact loss: a real walk pays only its own small contact motion; the same walk
     with the whole body drifting sideways (planted feet sliding) pays more; frames outside the
