@@ -72,7 +72,8 @@ def floor(pipe, data: Path, clips: int, ensemble: int, seed: int = 0) -> dict[st
     return out
 
 
-RECIPE = (("low_noise_share", "low-noise share"), ("accel_weight", "accel loss"), ("accel_max_t", "below t"),
+RECIPE = (("skip_smoothing", "skip smoothing grown"), ("fit_skip_smoothing_only", "blur gates only"),
+          ("low_noise_share", "low-noise share"), ("accel_weight", "accel loss"), ("accel_max_t", "below t"),
           ("balance_kinds", "kind balance"), ("lr", "lr"), ("steps", "steps"))
 
 
@@ -90,8 +91,9 @@ def recipe(folder: Path) -> str:
 
     tc = json.loads(path.read_text()).get("train_config", {})
     off = {f.name: f.default for f in fields(TrainConfig)}   # a lever at the trainer's default is off
-    return ", ".join(f"{label} {tc[key]:g}" for key, label in RECIPE
-                     if key in tc and (key in ("lr", "steps") or tc[key] != off[key]))
+    shown = [(key, label) for key, label in RECIPE
+             if key in tc and (key in ("lr", "steps") or tc[key] not in (off[key], None))]
+    return ", ".join(label if isinstance(tc[key], bool) else f"{label} {tc[key]:g}" for key, label in shown)
 
 
 def main() -> None:

@@ -26,9 +26,9 @@ from omni.motion.skeleton import FEATURE_DIM, MAX_FRAMES, NUM_JOINTS
 
 PE_MAX_LEN = 5000  # the official table length; its rows also embed the diffusion step t < 5000
 # Blur widths in frames. A Gaussian of sigma frames at 20 fps keeps half the power at 2.65 / sigma
-# Hz: 5.3, 2.65, 1.3, 0.66 Hz. The narrowest matters most: white noise's acceleration power grows
-# as f^4, so the 5-10 Hz band holds ~97 % of it, and a walk's steps (~2 Hz) pass it unharmed.
-SKIP_SMOOTHING_SIGMAS = (0.5, 1.0, 2.0, 4.0)
+# Hz: 2.65, 1.3, 0.66 Hz. Measured (probe A/B, 22 labels x 4 user prompts): adding sigma 0.5 made
+# the fitted gates blur every kind of motion, walks down to 0.79x the real acceleration.
+SKIP_SMOOTHING_SIGMAS = (1.0, 2.0, 4.0)
 PE_BUFFER_KEYS = (
     "sequence_pos_encoder.pe",
     "embed_timestep.sequence_pos_encoder.pe",
@@ -67,14 +67,14 @@ class ModelConfig:
     # while the input itself is 0.0003 ... 0.03 from x0 at t <= 100); the skip lets low noise
     # keep what the input already holds. False = the official network.
     input_skip: bool = False
-    # Smoothed skip (ours): the skip's input becomes x_t + sum_k a_k * (G_k * x_t - x_t), G_k a
-    # Gaussian blur along time (SKIP_SMOOTHING_SIGMAS frames) and a_k per frame and feature, read
-    # by a zero-initialised linear layer from the frame's last hidden state. With the plain skip a
-    # low-t x0 carries the input's white noise (denoise_floor.py: a raised hand's x0 has 13x the
-    # clip's acceleration at t = 10, and averaging K noise draws shrinks the excess as 1/sqrt(K));
-    # the network would have to output the noise's negative to cancel it. The blur removes it, and
-    # since the network chooses how much per frame, a calm pose can be smoothed while a walk keeps
-    # its steps (gates read from t alone, one filter for all motion, damped walks to 0.79x).
+    # Smoothed skip (ours): the skip's input becomes x_t + sum_k a_k(t) * (G_k * x_t - x_t), G_k a
+    # Gaussian blur along time (SKIP_SMOOTHING_SIGMAS frames), a_k a per-feature gate of the
+    # timestep, zero at initialisation. With the plain skip a low-t x0 carries the input's white
+    # noise (denoise_floor.py: a raised hand's x0 has 13x the clip's acceleration at t = 10, and
+    # averaging K noise draws shrinks the excess as 1/sqrt(K)); the network would have to output
+    # the noise's negative to cancel it. The blur is the linear (Wiener-like) estimate that drops
+    # it. Gates read per frame from the last hidden state instead were measured worse: the
+    # prompt probes fell (0.852 vs 0.886) and waves were damped to 0.6-0.75x.
     skip_smoothing: bool = False
 
     def __post_init__(self) -> None:
@@ -468,14 +468,13 @@ class CMDM(nn.Module):
                                              self.zero_convs):
             c = c_layer(c, c_mask)
             s = layer(s, s_mask) + zero_conv(c)
-        hidden = s[:, s.shape[1] - n:]
-        out = self.output_process(hidden)
+        out = self.output_process(s[:, s.shape[1] - n:])
         if cfg.input_skip:
             skip = x_t
             if cfg.skip_smoothing:
-                gates = self.skip_smooth(hidden).view(b, n, len(SKIP_SMOOTHING_SIGMAS), cfg.num_features)
+                gates = self.skip_smooth(t_emb).view(b, len(SKIP_SMOOTHING_SIGMAS), 1, cfg.num_features)
                 for k, blurred in enumerate(gaussian_blurs(x_t, frames_valid, SKIP_SMOOTHING_SIGMAS)):
-                    skip = skip + gates[:, :, k] * (blurred - x_t)
+                    skip = skip + gates[:, k] * (blurred - x_t)
             out = out + self.skip_gate(t_emb).unsqueeze(1) * skip
         return out
 

@@ -80,9 +80,9 @@ class TrainConfig:
     balance_kinds: float = 0.0    # repeat-factor threshold balancing kinds of motion (0 = off; loader.kind_repeats)
     input_skip: bool | None = None  # grow the input skip (ModelConfig.input_skip); None = the model's
     skip_smoothing: bool | None = None  # grow the skip's blur gates (ModelConfig.skip_smoothing); None = the model's
-    # train only the input skip's gates (g and the blur gates), the network frozen: a fast fit
-    # (the frozen network's backward pass is skipped) of a newly grown skip before joint training
-    fit_skip_only: bool = False
+    # train only the skip's blur gates (ModelConfig.skip_smoothing), everything else frozen: a
+    # fast fit of newly grown gates (no backward pass through the network)
+    fit_skip_smoothing_only: bool = False
     # share of items whose t is drawn from the lower half [0, T/2) instead of [0, T): the regime a
     # retrieval-started sample (init strength 0.5) runs in, where the network damps rare kinds
     low_noise_share: float = 0.0
@@ -314,12 +314,12 @@ class Trainer:
         # The skip gate starts at zero and must reach ~1 at low noise: its own, larger step size
         # (at lr 2e-4 Adam would need thousands of steps to move a weight by 0.5).
         gated = ("skip_gate.", "skip_smooth.")
-        if cfg.fit_skip_only:
-            if not self.model_config.input_skip:
-                raise ValueError("fit_skip_only trains the input skip's gates: the model has no input skip "
-                                 "(grow one with input_skip=True)")
+        if cfg.fit_skip_smoothing_only:
+            if not self.model_config.skip_smoothing:
+                raise ValueError("fit_skip_smoothing_only trains the skip's blur gates: the model has none "
+                                 "(grow them with skip_smoothing=True)")
             for n, p in self.model.named_parameters():
-                p.requires_grad_(n.startswith(gated))
+                p.requires_grad_(n.startswith("skip_smooth."))
         gate = [p for n, p in self.model.named_parameters() if n.startswith(gated)]
         rest = [p for n, p in self.model.named_parameters() if not n.startswith(gated)]
         groups = [{"params": rest, "lr_scale": 1.0}] + ([{"params": gate, "lr_scale": SKIP_GATE_LR_SCALE}] if gate else [])

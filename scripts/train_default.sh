@@ -10,7 +10,9 @@
 # STEPS=1800 BALANCE_KINDS=0.08 LOW_NOISE_SHARE=0.5 (not shipped: x0 MSE at t <= 500 down 5-7 %,
 # the same probes, slow actions' acceleration up ~10 %), and runs/v5acc / runs/v5acclow = v5 with
 # ACCEL_WEIGHT=2 (and ACCEL_MAX_T=200), stopped at 560 / 400 steps: the noise floor down ~20 %,
-# walks damped (docs/RESULTS.md). BALANCE_KINDS / LOW_NOISE_SHARE / ACCEL_* default to the shipped
+# walks damped (docs/RESULTS.md). The shipped model is runs/v4 plus a last stage,
+# scripts/fit_skip_smoothing.sh (runs/v8: the input skip's blur gates grown and fitted alone,
+# 300 steps). BALANCE_KINDS / LOW_NOISE_SHARE / ACCEL_* default to the shipped
 # model's recipe (0.02 / 0 / off).
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -358,21 +358,20 @@ def test_init_from_grows_the_skip_smoothing(tiny_data: Path, tmp_path: Path):
         Trainer(_cfg(tiny_data, tmp_path / "bad", init_from=base, input_skip=False, skip_smoothing=True, steps=1))
 
 
-def test_fit_skip_only_moves_the_gates_and_nothing_else(tiny_data: Path, tmp_path: Path):
-    """--fit-skip-only: a step changes the skip's gates and leaves every network weight as it
-    was; a model without an input skip is refused with the reason."""
+def test_fit_skip_smoothing_only_moves_the_blur_gates_and_nothing_else(tiny_data: Path, tmp_path: Path):
+    """--fit-skip-smoothing-only: a step changes the blur gates and leaves every other weight
+    (the skip gate included) as it was; a model without blur gates is refused with the reason."""
     base = tmp_path / "base"
     train(_cfg(tiny_data, base, input_skip=True, steps=2))
-    tr = Trainer(_cfg(tiny_data, tmp_path / "fit", init_from=base, skip_smoothing=True, fit_skip_only=True, steps=1))
+    tr = Trainer(_cfg(tiny_data, tmp_path / "fit", init_from=base, skip_smoothing=True,
+                      fit_skip_smoothing_only=True, steps=1))
     before = {k: v.clone() for k, v in tr.model.state_dict().items()}
     tr.train_step(next(tr._batches()))
     changed = {k for k, v in tr.model.state_dict().items() if not torch.equal(v, before[k])}
-    assert changed and all(k.startswith(("skip_gate.", "skip_smooth.")) for k in changed)
+    assert changed and all(k.startswith("skip_smooth.") for k in changed)
     assert "skip_smooth.bias" in changed
-    plain = tmp_path / "plain"
-    train(_cfg(tiny_data, plain, steps=1))
-    with pytest.raises(ValueError, match="fit_skip_only.*no input skip"):
-        Trainer(_cfg(tiny_data, tmp_path / "bad", init_from=plain, fit_skip_only=True, steps=1))
+    with pytest.raises(ValueError, match="fit_skip_smoothing_only.*has none"):
+        Trainer(_cfg(tiny_data, tmp_path / "bad", init_from=base, fit_skip_smoothing_only=True, steps=1))
 
 
 def test_foot_contact_loss_measures_planted_feet_sliding(reference_dir: Path):

@@ -62,8 +62,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--skip-smoothing", default=None, choices=("on", "off"),
                         help="grow (on) or drop (off) the skip's time-blur gates, which let a low-noise x0 "
                              "drop its input's white noise (needs the input skip; default: the model's)")
-    parser.add_argument("--fit-skip-only", action="store_true",
-                        help="train only the input skip's gates, the network frozen (a fast fit of a grown skip)")
+    parser.add_argument("--fit-skip-smoothing-only", action="store_true",
+                        help="train only the skip's blur gates, everything else frozen (a fast fit of grown gates)")
     parser.add_argument("--text-tokens", type=int, default=None,
                         help="per-word text tokens (0 = official pooled layout; default: the model's)")
     parser.add_argument("--keep-every", type=int, default=0,
@@ -88,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
         text_tokens=args.text_tokens, balance_kinds=args.balance_kinds, low_noise_share=args.low_noise_share,
         input_skip=None if args.input_skip is None else args.input_skip == "on",
         skip_smoothing=None if args.skip_smoothing is None else args.skip_smoothing == "on",
-        fit_skip_only=args.fit_skip_only,
+        fit_skip_smoothing_only=args.fit_skip_smoothing_only,
         keep_every=args.keep_every,
     )
     summary = train(config)
