@@ -74,7 +74,10 @@ class ModelConfig:
     # averaging K noise draws shrinks the excess as 1/sqrt(K)); the network would have to output
     # the noise's negative to cancel it. The blur is the linear (Wiener-like) estimate that drops
     # it. Gates read per frame from the last hidden state instead were measured worse: the
-    # prompt probes fell (0.852 vs 0.886) and waves were damped to 0.6-0.75x.
+    # prompt probes fell (0.852 vs 0.886) and waves were damped to 0.6-0.75x. Gates that also read
+    # the prompt (a zero-initialised term of the main branch's text embedding, fitted alone 300
+    # steps on the shipped model) took raised hands to 1.1-1.3x the real acceleration but damped
+    # waves to 0.6-0.7x, doubled foot skating (0.22 vs 0.13) and broke dances (probes 0.818).
     skip_smoothing: bool = False
 
     def __post_init__(self) -> None:

@@ -55,10 +55,39 @@ input, so a low-noise x0 drops the input's white noise instead of passing it thr
 {batch_size}, grad clip {grad_clip}, text dropout 0.1 per branch, multi-joint hints. Validation loss
 (the training objective's terms at t uniform over the schedule, EMA weights): {val_curve}.
 
-This is a short CPU run (the official model trains 400 k steps on a GPU). Expect prompt following
+{last_stage}This is a short CPU run (the official model trains 400 k steps on a GPU). Expect prompt following
 and realism well below a fully trained model; sampling therefore starts from the retrieval bank
 by default (`init="auto"`), see docs/RESULTS.md for what each choice measures.
 """
+
+
+LAST_STAGE = """**Last stage**: `bash scripts/fit_skip_smoothing.sh` = `python -m omni train {flags}`: the input
+skip's blur gates grown on that model and fitted alone for {steps:,} steps ({total_steps:,} in all),
+every other weight frozen (so the EMA weights above are kept as they were). Validation loss (this
+run's own seed, so its t and noise draws differ from the run above's): {val_curve}.
+
+"""
+
+FLAG_KEYS = ("steps", "batch_size", "lr", "lr_schedule", "ema_decay", "hint_drop_prob", "vel_weight", "foot_weight",
+             "text_tokens", "joint_sampling", "grad_clip", "warmup_steps", "balance_kinds", "accel_weight",
+             "accel_max_t", "low_noise_share")
+
+
+def flag_line(tc: dict, config) -> str:
+    """The ``python -m omni train`` flags a run's train_config records (the levers a card names)."""
+    flags = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in tc.items() if k in FLAG_KEYS)
+    if config.input_skip:
+        flags += " --input-skip on"
+    if tc.get("skip_smoothing"):
+        flags += " --skip-smoothing on"
+    if tc.get("fit_skip_smoothing_only"):
+        flags += " --fit-skip-smoothing-only"
+    return flags
+
+
+def val_line(training: dict) -> str:
+    hist = [h for h in training.get("history", []) if "val_loss" in h]
+    return ", ".join(f"{h['val_loss']:.4f} @ {h['step']}" for h in hist[:: max(1, len(hist) // 6)]) or "–"
 
 
 def main() -> None:
@@ -93,17 +122,20 @@ def main() -> None:
     bank = RetrievalBank.build(args.data, shared_text_encoder(ck.text_encoder_name), ck.feature_norm)
     bank.save(tmp)
     tc = training.get("train_config", {})
-    flags = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in tc.items()
-                     if k in ("steps", "batch_size", "lr", "lr_schedule", "ema_decay", "hint_drop_prob", "vel_weight", "foot_weight", "text_tokens",
-                              "joint_sampling", "grad_clip", "warmup_steps", "balance_kinds", "accel_weight", "accel_max_t",
-                              "low_noise_share"))
     skip = ck.config.input_skip
-    if skip:
-        flags += " --input-skip on"
-    if ck.config.skip_smoothing:
-        flags += " --skip-smoothing on"
-    hist = [h for h in training.get("history", []) if "val_loss" in h]
-    val_curve = ", ".join(f"{h['val_loss']:.4f} @ {h['step']}" for h in hist[:: max(1, len(hist) // 6)]) or "–"
+    last_stage, base_steps, recipe = "", args.base_steps, training
+    if tc.get("fit_skip_smoothing_only"):
+        # A gate fit trains nothing else: the card's recipe is its base model's, read from the
+        # folder it started from (the default being replaced, read before the swap).
+        base_file = Path(tc["init_from"]) / "training.json"
+        if not base_file.is_file():
+            raise SystemExit(f"{args.run} is a blur-gate fit of {tc['init_from']}, which has no training.json")
+        recipe = json.loads(base_file.read_text())
+        base_steps = args.base_steps - int(recipe.get("step", 0))
+        last_stage = LAST_STAGE.format(flags=flag_line(tc, ck.config), steps=training.get("step", 0),
+                                       total_steps=args.base_steps + training.get("step", 0),
+                                       val_curve=val_line(training))
+    rtc = recipe.get("train_config", {})
     mb = lambda p: p.stat().st_size / 2 ** 20  # noqa: E731
     c = ck.config
     text = CARD.format(
@@ -111,13 +143,17 @@ def main() -> None:
         bank_mb=mb(tmp / BANK_WEIGHTS) + mb(tmp / BANK_META),
         folder_mb=sum(mb(p) for p in tmp.iterdir()), latent_dim=c.latent_dim, num_layers=c.num_layers,
         num_heads=c.num_heads, ff_size=c.ff_size, params=ck.model.num_parameters(), text_tokens=c.text_tokens,
-        flags=flags, base_steps=args.base_steps, steps=training.get("step", 0),
-        total_steps=args.base_steps + training.get("step", 0), ema_decay=tc.get("ema_decay"),
-        hint_drop_pct=100 * float(tc.get("hint_drop_prob", 0)), vel_weight=tc.get("vel_weight"),
-        foot_weight=tc.get("foot_weight", 0.0), balance_kinds=tc.get("balance_kinds", 0.0),
-        accel_weight=tc.get("accel_weight", 0.0), accel_max_t=tc.get("accel_max_t", 1000), low_noise_pct=100 * float(tc.get("low_noise_share", 0.0)),
-        input_skip="on" if skip else "off", skip_smoothing="on" if ck.config.skip_smoothing else "off", lr=tc.get("lr"),
-        batch_size=tc.get("batch_size"), grad_clip=tc.get("grad_clip"), val_curve=val_curve)
+        flags=flag_line(rtc, ck.config),
+        base_steps=base_steps, steps=recipe.get("step", 0),
+        total_steps=base_steps + recipe.get("step", 0), ema_decay=rtc.get("ema_decay"),
+        hint_drop_pct=100 * float(rtc.get("hint_drop_prob", 0)), vel_weight=rtc.get("vel_weight"),
+        foot_weight=rtc.get("foot_weight", 0.0), balance_kinds=rtc.get("balance_kinds", 0.0),
+        accel_weight=rtc.get("accel_weight", 0.0), accel_max_t=rtc.get("accel_max_t", 1000),
+        low_noise_pct=100 * float(rtc.get("low_noise_share", 0.0)), input_skip="on" if skip else "off",
+        skip_smoothing=("on" + (", fitted in the last stage" if last_stage else "")) if c.skip_smoothing else "off",
+        lr=rtc.get("lr"),
+        batch_size=rtc.get("batch_size"), grad_clip=rtc.get("grad_clip"), val_curve=val_line(recipe),
+        last_stage=last_stage)
     (tmp / "MODEL_CARD.md").write_text(text)
     size = sum(mb(p) for p in tmp.iterdir())
     if size > BUDGET_MB:
