@@ -73,10 +73,10 @@ FLAG_KEYS = ("steps", "batch_size", "lr", "lr_schedule", "ema_decay", "hint_drop
              "accel_max_t", "low_noise_share")
 
 
-def flag_line(tc: dict, config) -> str:
+def flag_line(tc: dict) -> str:
     """The ``python -m omni train`` flags a run's train_config records (the levers a card names)."""
     flags = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in tc.items() if k in FLAG_KEYS)
-    if config.input_skip:
+    if tc.get("input_skip"):
         flags += " --input-skip on"
     if tc.get("skip_smoothing"):
         flags += " --skip-smoothing on"
@@ -132,7 +132,7 @@ def main() -> None:
             raise SystemExit(f"{args.run} is a blur-gate fit of {tc['init_from']}, which has no training.json")
         recipe = json.loads(base_file.read_text())
         base_steps = args.base_steps - int(recipe.get("step", 0))
-        last_stage = LAST_STAGE.format(flags=flag_line(tc, ck.config), steps=training.get("step", 0),
+        last_stage = LAST_STAGE.format(flags=flag_line(tc), steps=training.get("step", 0),
                                        total_steps=args.base_steps + training.get("step", 0),
                                        val_curve=val_line(training))
     rtc = recipe.get("train_config", {})
@@ -143,7 +143,7 @@ def main() -> None:
         bank_mb=mb(tmp / BANK_WEIGHTS) + mb(tmp / BANK_META),
         folder_mb=sum(mb(p) for p in tmp.iterdir()), latent_dim=c.latent_dim, num_layers=c.num_layers,
         num_heads=c.num_heads, ff_size=c.ff_size, params=ck.model.num_parameters(), text_tokens=c.text_tokens,
-        flags=flag_line(rtc, ck.config),
+        flags=flag_line(rtc),
         base_steps=base_steps, steps=recipe.get("step", 0),
         total_steps=base_steps + recipe.get("step", 0), ema_decay=rtc.get("ema_decay"),
         hint_drop_pct=100 * float(rtc.get("hint_drop_prob", 0)), vel_weight=rtc.get("vel_weight"),

@@ -409,9 +409,8 @@ def test_input_skip_starts_as_the_plain_network_and_is_validated():
 
 def test_skip_smoothing_starts_as_the_plain_skip_and_blurs_only_real_frames():
     """ModelConfig.skip_smoothing: the zero-initialised blur gates leave the skip model's output
-    unchanged; a gate of 1 on a blur makes the skip
-    carry that blur of x_t, computed over the frames that exist (padding changes nothing on real
-    frames, a constant stays constant)."""
+    unchanged; a gate of 1 on a blur makes the skip carry that blur of x_t, computed over the
+    frames that exist (padding changes nothing on real frames, a constant stays constant)."""
     torch.manual_seed(0)
     cfg = replace(ModelConfig.tiny(), input_skip=True, use_padding_mask=True)
     skip = CMDM(cfg).eval()
