@@ -16,7 +16,8 @@ with another sampler / step count.
 
 ``kind_accuracy``: for every user prompt of every label (two picks each, seeds 0 and 1), the
 share whose retrieved clip is of the prompt's label, ranking by caption similarity plus the
-bank's kind classifier (the default) and by similarity alone (the classifier switched off).
+bank's kind classifier and the prompt's side word (the default), without the side word, and by
+similarity alone (classifier and side word switched off).
 """
 from __future__ import annotations
 
@@ -55,7 +56,7 @@ def real_acceleration_by_label(data: Path, labels: list[str]) -> dict[str, float
 
 def kind_accuracy(pipe, data: Path) -> dict:
     """Does retrieval start a prompt from a clip of its own label? With and without the kind
-    classifier (see the module docstring)."""
+    classifier and the side words (see the module docstring)."""
     import copy
 
     from omni.eval.probes import action_label
@@ -63,11 +64,14 @@ def kind_accuracy(pipe, data: Path) -> dict:
 
     meta = json.loads((data / "meta.json").read_text())
     original = pipe.retrieval_bank
-    plain = copy.copy(original)
+    no_side = copy.copy(original)
+    no_side.caption_side = np.full(len(original.captions), "")
+    plain = copy.copy(no_side)
     plain.kinds = plain.pair_kind = plain.kind_weight = plain.kind_bias = None
     out: dict = {}
     try:
-        for name, bank in (("similarity_and_kind", original), ("similarity_only", plain)):
+        for name, bank in (("similarity_kind_and_side", original), ("similarity_and_kind", no_side),
+                           ("similarity_only", plain)):
             pipe.retrieval_bank, hits = bank, {}
             for lab, prompts in USER_PROMPTS.items():
                 got = []

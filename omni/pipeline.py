@@ -532,7 +532,7 @@ class OmniControlPipeline:
 
         bank = self.retrieval_bank
         pooled = self.text_encoder.encode([text])[0] if text.strip() else torch.zeros(self.config.text_dim)
-        starts = bank.starts(pooled, length, target, mask, k=8, margin=RETRIEVAL_MARGIN)
+        starts = bank.starts(pooled, length, target, mask, k=8, margin=RETRIEVAL_MARGIN, prompt=text)
         out = torch.zeros(num_samples, frames, self.config.num_features)
         report = []
         for i in range(num_samples):

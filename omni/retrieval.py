@@ -13,7 +13,10 @@ swapped for a mirrored clip), from a linear classifier fitted on the bank's own 
 build time (:func:`fit_kind_classifier`). Why: a pooled sentence vector keeps the words that
 matter apart only by a hair ("waves with the left hand" / "... the right hand": cosine 0.98),
 and similarity alone started the wrong side or direction for about half of the side-specific
-user prompts (measured: benchmarks/retrieval.py, ``kind_accuracy``).
+user prompts (measured: benchmarks/retrieval.py, ``kind_accuracy``). The words themselves
+settle the side: a caption that names the other side than the prompt (``named_side``: "left"
+without "right" or the reverse) loses ``SIDE_PENALTY``, since the embedding and the
+classifier still started "angling off to his left" from a right-veering walk.
 
 Compact by construction: joints, not features (66 numbers a frame instead of 263; features are
 rebuilt by :func:`omni.motion.representation.joints_to_features` for the one clip in use), the
@@ -46,6 +49,7 @@ MAX_FIT_M = 0.3           # keyframes no clip of the prompt's kind meets within 
 KIND_WEIGHT = 0.25        # a prompt surely asking for a clip's kind of motion adds this to its caption similarity
 KIND_TEMPERATURE = 10.0   # the kind classifier's logits are this times a projection of the unit embedding
 KIND_WEIGHT_DECAY = 1e-3  # its L2 penalty (0.9-0.91 of the user prompts' kinds right over 1e-4 .. 1e-2)
+SIDE_PENALTY = 1.0        # a caption naming the other side than the prompt loses this much relevance (rules it out)
 
 
 def stats_fingerprint(feature_norm: Any) -> str:
@@ -236,6 +240,10 @@ class RetrievalBank:
         # (captions,) each caption's clip's kind index (-1 unknown): read by every query
         self.caption_kind = (caption_kind(self.pair_kind, caption_clip, caption_mirror)
                              if self.kinds is not None else None)
+        from omni.data.captions import named_side
+
+        # (captions,) the one side each caption names: "left" / "right" / "" (none or both)
+        self.caption_side = np.array([named_side(c) or "" for c in captions])
 
     # ------------------------------------------------------------------ build / io
     @classmethod
@@ -391,22 +399,28 @@ class RetrievalBank:
             raise ValueError(f"retrieval bank: query has {q.shape[1]} dims, the bank {self.caption_emb.shape[1]}")
         return q[0]
 
-    def caption_scores(self, text_emb: torch.Tensor) -> np.ndarray:
-        """``(captions,)`` each caption's relevance to a prompt (pooled embedding ``[D]``): its
-        cosine similarity plus ``KIND_WEIGHT`` × the probability that the prompt asks for its
-        clip's kind (see the module docstring)."""
+    def caption_scores(self, text_emb: torch.Tensor, prompt: str | None = None) -> np.ndarray:
+        """``(captions,)`` each caption's relevance to a prompt (pooled embedding ``[D]``; its
+        words ``prompt``, when given): its cosine similarity plus ``KIND_WEIGHT`` × the
+        probability that the prompt asks for its clip's kind, minus ``SIDE_PENALTY`` if it names
+        the other side than the prompt (see the module docstring)."""
+        from omni.data.captions import named_side
+
         scores = (self.caption_emb @ self._unit_query(text_emb)).numpy().astype(np.float64)
         probs = self.kind_probs(text_emb)
         if probs is not None:
             kind = self.caption_kind
             scores = scores + KIND_WEIGHT * np.where(kind >= 0, probs[np.maximum(kind, 0)], 0.0)
+        side = named_side(prompt) if prompt else None
+        if side is not None:
+            scores = scores - SIDE_PENALTY * (self.caption_side == ("right" if side == "left" else "left"))
         return scores
 
-    def text_scores(self, text_emb: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+    def text_scores(self, text_emb: torch.Tensor, prompt: str | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Each (clip, mirrored) pair's best caption relevance (:meth:`caption_scores`) to a
-        pooled text embedding ``[D]`` ``(clips, 2)`` (``-inf`` for a pair without captions) and
-        that caption's index ``(clips, 2)`` (-1)."""
-        scores = self.caption_scores(text_emb)
+        pooled text embedding ``[D]`` (and the prompt's words) ``(clips, 2)`` (``-inf`` for a
+        pair without captions) and that caption's index ``(clips, 2)`` (-1)."""
+        scores = self.caption_scores(text_emb, prompt)
         pair = self.caption_clip * 2 + self.caption_mirror.astype(np.int64)
         order = np.lexsort((scores, pair))                   # by pair, best caption last
         last = np.r_[pair[order][1:] != pair[order][:-1], True]
@@ -501,9 +515,10 @@ class RetrievalBank:
         return self._backwardness
 
     def starts(self, text_emb: torch.Tensor, length: int, target: np.ndarray | None = None,
-               mask: np.ndarray | None = None, k: int = 8, margin: float = 0.05) -> list[Start]:
+               mask: np.ndarray | None = None, k: int = 8, margin: float = 0.05,
+               prompt: str | None = None) -> list[Start]:
         """The best starting clips for a ``length``-frame motion of a prompt (pooled embedding
-        ``[D]``) and its control (``target`` / ``mask`` ``(length, 22, 3)``), best first, those
+        ``[D]``, its words ``prompt``) and its control (``target`` / ``mask`` ``(length, 22, 3)``), best first, those
         within ``margin`` of the best (at most ``k``):
 
         - a pelvis route (:func:`omni.path_warp.pelvis_path`): caption relevance minus the
@@ -521,10 +536,10 @@ class RetrievalBank:
         controlled = mask is not None and bool(np.asarray(mask)[:length].any())
         path = pelvis_path(np.asarray(target), np.asarray(mask), length) if controlled else None
         if not controlled:
-            found = self.query(text_emb, k=k, min_length=length + 1, margin=margin)
+            found = self.query(text_emb, k=k, min_length=length + 1, margin=margin, prompt=prompt)
             return [Start(m.clip, m.mirror, None, None, m.score, m.caption, {})
                     for m in found if m.score >= found[0].score - margin]
-        text, caption = self.text_scores(text_emb)
+        text, caption = self.text_scores(text_emb, prompt)
         # The prompt chooses what kind of motion; the control, which of those: only clips close
         # to the best caption compete on fit (measured: a free-for-all put a dance under
         # "walking" and a walk under "waving" when the control's fit outweighed the words).
@@ -536,7 +551,7 @@ class RetrievalBank:
             if not fit[shortlist].min() <= MAX_FIT_M:
                 # no clip of the prompt's kind is near the keyframes: the fit would only pick the
                 # least bad of poor starts (measured: the chair preset's legs grazed the chair by 3 cm)
-                return self.starts(text_emb, length, k=k, margin=margin)
+                return self.starts(text_emb, length, k=k, margin=margin, prompt=prompt)
             score = np.where(shortlist, text - fit / CONTROL_FIT_SCALE, -np.inf)
             name = "fit_m"
         else:
@@ -572,13 +587,14 @@ class RetrievalBank:
         # a controlled start (frame -1) was fitted from the loop's first frame: keep it there
         return self._extend(start.clip, joints, length + 1, rng if start.frame is None else None)
 
-    def query(self, text_emb: torch.Tensor, k: int = 8, min_length: int = 0, margin: float = 0.05) -> list[Match]:
-        """The ``k`` best (clip, mirror) pairs for a pooled text embedding ``[D]`` by caption
-        relevance (:meth:`caption_scores`), best first. Among matches within ``margin`` of the
+    def query(self, text_emb: torch.Tensor, k: int = 8, min_length: int = 0, margin: float = 0.05,
+              prompt: str | None = None) -> list[Match]:
+        """The ``k`` best (clip, mirror) pairs for a pooled text embedding ``[D]`` (and the
+        prompt's words) by caption relevance (:meth:`caption_scores`), best first. Among matches within ``margin`` of the
         best score, clips of at least ``min_length`` frames go first (a clip long enough needs no
         time-stretching), and if none is, the longest (a 45-frame run stretched 2.7x rather than
         a 27-frame one 4.5x)."""
-        score, caption = self.text_scores(text_emb)                     # (clips, 2) each
+        score, caption = self.text_scores(text_emb, prompt)             # (clips, 2) each
         flat = score.reshape(-1)
         order = np.argsort(-flat, kind="stable")
         order = order[np.isfinite(flat[order])]

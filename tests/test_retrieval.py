@@ -92,6 +92,37 @@ def test_the_kind_classifier_keeps_the_sides_apart(pipe_and_bank, tmp_path: Path
                       bank.pair_kind[:-1], bank.kind_weight, bank.kind_bias)
 
 
+def test_named_side_reads_one_side_only():
+    from omni.data.captions import named_side, swap_sides
+
+    assert named_side("a man walks ahead, angling off to his left") == "left"
+    assert named_side("Waves the RIGHT hand") == "right" and named_side("drifts leftwards") == "left"
+    assert named_side("turns left, then right") is None and named_side("a person bows") is None
+    assert named_side("jumps right away") is None and named_side("a bright light, rightly so") is None
+    for text in ("waves the left hand", "walks forward and drifts right"):
+        assert named_side(swap_sides(text)) != named_side(text) is not None
+
+
+def test_a_caption_of_the_other_side_is_ruled_out(pipe_and_bank):
+    """A prompt naming one side takes SIDE_PENALTY off every caption naming the other side, and
+    nothing off the rest; a prompt naming no side (or no words) ranks as before."""
+    from omni.retrieval import SIDE_PENALTY
+
+    pipe, bank, _, _ = pipe_and_bank
+    lefts = [i for i, side in enumerate(bank.caption_side) if side == "left"]
+    rights = set(i for i, side in enumerate(bank.caption_side) if side == "right")
+    assert lefts and rights, "the tiny dataset has captions of both sides"
+    prompt = bank.captions[lefts[0]]
+    q = pipe.text_encoder.encode([prompt])[0]
+    plain, worded = bank.caption_scores(q), bank.caption_scores(q, prompt)
+    drop = plain - worded
+    assert np.allclose(drop[sorted(rights)], SIDE_PENALTY) and np.allclose(np.delete(drop, sorted(rights)), 0.0)
+    assert np.array_equal(bank.caption_scores(q, "a person bows"), plain)
+    # the best start for a left-sided prompt is never a caption of the right side
+    for m in bank.query(q, k=3, prompt=prompt):
+        assert bank.caption_side[bank.captions.index(m.caption)] != "right", m.caption
+
+
 def test_bank_refuses_another_model(pipe_and_bank):
     _, _, folder, other_norm = pipe_and_bank
     with pytest.raises(ValueError, match="another model"):

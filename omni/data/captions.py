@@ -51,6 +51,15 @@ def swap_sides(text: str) -> str:
     return re.sub(r"\b([Ll]eft|[Rr]ight)((?:wards?)?)\b", repl, text)
 
 
+def named_side(text: str) -> str | None:
+    """``"left"`` or ``"right"`` when ``text`` names that side and not the other (the words
+    :func:`swap_sides` swaps, any case; "right away / now" is no side), else None
+    ("turns left, then right" names no one side)."""
+    text = re.sub(r"\bright (?:away|now)\b", " ", text, flags=re.IGNORECASE)
+    sides = {m.lower() for m in re.findall(r"\b(left|right)(?:wards?)?\b", text, flags=re.IGNORECASE)}
+    return sides.pop() if len(sides) == 1 else None
+
+
 CONTENT_PHRASES: dict[str, dict[str, list[str]]] = {
     "dataset-1": {
         "walk": _WALK,
@@ -390,6 +399,6 @@ def motion_kind(entry: dict, mirrored: bool) -> str | None:
     return mirrored_content(content) if mirrored else content
 
 
-__all__: Sequence[str] = ("captions_for", "pos_tokens", "humanml_text_line", "swap_sides", "infer_dataset",
+__all__: Sequence[str] = ("captions_for", "pos_tokens", "humanml_text_line", "swap_sides", "named_side", "infer_dataset",
                           "mirrored_content", "motion_kind", "cmu_action", "CMU_ACTION_WORDS", "all_labels",
                           "CONTENT_PHRASES", "STYLE_PHRASES", "STYLES")
