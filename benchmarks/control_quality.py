@@ -34,6 +34,8 @@ SCENARIOS = {
     "pelvis_circle": None,
     "wave_right_hand": None,
     "high_kick": None,
+    "proud_run": None,              # a run along six sparse pelvis keys (a route walked by the prompt's own kind)
+    "tired_walk_to_point": None,    # a walk to one pelvis key
 }
 SETTINGS: dict[str, dict] = {
     # The previous default: from noise, L-BFGS on the keyframe error alone, no polish.
@@ -55,7 +57,7 @@ SETTINGS: dict[str, dict] = {
     # Retrieval-start strength (default 0.5) and the pure-noise start with today's guidance.
     "default_strength0.3": {"preset": "default", "init_strength": 0.3},
     "default_noise": {"preset": "default", "init": "noise"},
-    # A route walked by a borrowed walk keeps its legs (route_legs, default) or not; guidance
+    # A route walked by a real walk keeps its legs (route_legs, default) or not; guidance
     # keeping planted feet planted (contact_weight, off by default).
     "no_route_legs": {"preset": "default", "route_legs": False},
     "contacts10": {"preset": "default", "guidance_contact_weight": 10.0},

@@ -551,14 +551,17 @@ class OmniControlPipeline:
     def _walked_legs(init_x0: torch.Tensor | None, report: list[dict[str, Any]] | None, lengths: list[int]
                      ) -> tuple[torch.Tensor, torch.Tensor] | None:
         """``sample(known=…)`` for the samples whose start is a real walk laid onto their pelvis
-        route and borrowed from another kind of motion (the prompt's own clips do not walk it, so
-        the network, following the prompt, would turn it into a glide; a walking prompt keeps its
-        own gait, measured: pasted, a tired walk's feet floated and sank): the walk's legs and
-        root (``skeleton.LOWER_BODY``) on the sample's real frames
+        route: the walk's legs and root (``skeleton.LOWER_BODY``) on the sample's real frames
         (``lengths``, one per sample), but not the root's height, which is the route's (a walk's
         pelvis is ~0.95 m, the official circle's 0.8 m: pasting the walk's made the guidance pull
-        every keyed frame down alone, a 5 cm zig-zag); None if no start is."""
-        kept = [r["walked"] and r["borrowed"] for r in report]
+        every keyed frame down alone, a 5 cm zig-zag); None if no start is. A walk borrowed from
+        another kind of motion (the prompt's own clips do not walk the route) would otherwise be
+        turned into a glide by the network following the prompt; a walking prompt's own walk,
+        left to the network, drifts off the route (1.1 m off at 10 m unguided) and the guidance
+        then drags the body back with its feet planted: measured on a 1 m/s route
+        (benchmarks/control_quality.py walk_route, default vs no_route_legs), the skating ratio
+        0.84 -> 0.48 (real walks 0.22) with the keys met as well, no foot floating or sinking."""
+        kept = [r["walked"] for r in report]
         if init_x0 is None or not any(kept):
             return None
         where = torch.zeros(init_x0.shape, dtype=torch.bool, device=init_x0.device)

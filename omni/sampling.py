@@ -65,7 +65,8 @@ class SamplingConfig:
     init_strength: float = DEFAULT_INIT_STRENGTH   # retrieval / auto only
     init_fit: bool = True               # retrieval / auto: the control, not only the prompt, picks the clip
     # retrieval / auto: a start that is a real walk laid onto the pelvis route keeps its legs (they
-    # are inpainted while the network makes the rest of the body for the prompt around them)
+    # are inpainted while the network makes the rest of the body for the prompt around them),
+    # whether the walk is the prompt's own kind of motion or borrowed from another
     route_legs: bool = True
     realism: bool = True                # False: the network sees no hint (spatial guidance still acts)
 

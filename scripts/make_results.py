@@ -60,7 +60,7 @@ def control_section(d: dict) -> list[str]:
            "--png docs/results/control_quality.png` — `keyframes_only` is the first default (L-BFGS on the "
            "keyframe error alone), `no_route_legs` today's guidance without route legs, "
            "`default` today's (smooth correction, rigid bones near keys, despiking, polish; a path keyed every "
-           "other frame is filled in; a route walked by a borrowed walk keeps its legs; each step's correction "
+           "other frame is filled in; a route walked by a real walk keeps its legs; each step's correction "
            "starts from the last one's), `cold_start` today's with every step's correction started from zero, "
            "`default_cleanup` today's with the studio's foot cleanup on, `ddpm50` today's with the DDPM 50 "
            "sampler the default preset had until 2026-12-22 (it is DDIM 20 now), "

@@ -108,3 +108,23 @@ def test_shipped_model_walks_a_sketched_route(pipe):
     assert steps > 1.3 and steps > fewer + 0.1, (steps, fewer)
     assert walked.metrics[0]["foot_skating_ratio"] < glide.metrics[0]["foot_skating_ratio"]
     assert walked.metrics[0]["mean_error_m"] < 0.05, walked.metrics[0]
+
+
+def test_a_running_prompt_runs_its_route_on_real_legs(pipe):
+    """A route walked by the prompt's own kind of motion (a run along six pelvis keys) keeps the
+    real run's legs too: left to the network, its run drifted off the route and the guidance
+    dragged the body back over planted feet (skating 0.96, supporting foot changing sides 0.7 / s;
+    with the legs 0.45 and 1.7 / s, the real clip 0.32)."""
+    import json
+    from pathlib import Path
+
+    from omni.eval.realism import contact_alternations_per_s
+
+    data = json.loads((Path(__file__).resolve().parents[1] / "examples" / "proud_run.json").read_text())
+    ran = pipe.generate(data["prompt"], control=data["control"], seed=0, preset="default")
+    slid = pipe.generate(data["prompt"], control=data["control"], seed=0, preset="default", route_legs=False)
+    picked = ran.settings["retrieved"][0]
+    assert picked["walked"] and not picked["borrowed"] and picked["kind"] == "run", picked
+    assert ran.metrics[0]["foot_skating_ratio"] < 0.6 < slid.metrics[0]["foot_skating_ratio"]
+    assert contact_alternations_per_s(ran.joints[0]) > contact_alternations_per_s(slid.joints[0]) + 0.5
+    assert ran.metrics[0]["mean_error_m"] < 0.01, ran.metrics[0]
