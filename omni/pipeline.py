@@ -558,9 +558,12 @@ class OmniControlPipeline:
         another kind of motion (the prompt's own clips do not walk the route) would otherwise be
         turned into a glide by the network following the prompt; a walking prompt's own walk,
         left to the network, drifts off the route (1.1 m off at 10 m unguided) and the guidance
-        then drags the body back with its feet planted: measured on a 1 m/s route
-        (benchmarks/control_quality.py walk_route, default vs no_route_legs), the skating ratio
-        0.84 -> 0.48 (real walks 0.22) with the keys met as well, no foot floating or sinking."""
+        drags the body back over its planted feet. Measured, default against no route legs:
+        skating 0.96 -> 0.45 on the proud-run preset, 0.84 -> 0.48 on benchmarks/bench_sampling.py's
+        1 m/s walk, keys met as well, no foot floating or sinking (benchmarks/control_quality.py
+        ``no_route_legs``); a shuffling walk (backwards, elderly) keeps its real clip's own
+        skating, a little above the network's glide by that measure.
+        """
         kept = [r["walked"] for r in report]
         if init_x0 is None or not any(kept):
             return None

@@ -518,8 +518,8 @@ class RetrievalBank:
                mask: np.ndarray | None = None, k: int = 8, margin: float = 0.05,
                prompt: str | None = None) -> list[Start]:
         """The best starting clips for a ``length``-frame motion of a prompt (pooled embedding
-        ``[D]``, its words ``prompt``) and its control (``target`` / ``mask`` ``(length, 22, 3)``), best first, those
-        within ``margin`` of the best (at most ``k``):
+        ``[D]``, its words ``prompt``) and its control (``target`` / ``mask`` ``(length, 22, 3)``),
+        best first, those within ``margin`` of the best (at most ``k``):
 
         - a pelvis route (:func:`omni.path_warp.pelvis_path`): caption relevance minus the
           pace mismatch over ``PATH_PACE_SCALE`` — a walk to lay onto the route;
@@ -590,10 +590,10 @@ class RetrievalBank:
     def query(self, text_emb: torch.Tensor, k: int = 8, min_length: int = 0, margin: float = 0.05,
               prompt: str | None = None) -> list[Match]:
         """The ``k`` best (clip, mirror) pairs for a pooled text embedding ``[D]`` (and the
-        prompt's words) by caption relevance (:meth:`caption_scores`), best first. Among matches within ``margin`` of the
-        best score, clips of at least ``min_length`` frames go first (a clip long enough needs no
-        time-stretching), and if none is, the longest (a 45-frame run stretched 2.7x rather than
-        a 27-frame one 4.5x)."""
+        prompt's words) by caption relevance (:meth:`caption_scores`), best first. Among matches
+        within ``margin`` of the best score, clips of at least ``min_length`` frames go first (a
+        clip long enough needs no time-stretching), and if none is, the longest (a 45-frame run
+        stretched 2.7x rather than a 27-frame one 4.5x)."""
         score, caption = self.text_scores(text_emb, prompt)             # (clips, 2) each
         flat = score.reshape(-1)
         order = np.argsort(-flat, kind="stable")

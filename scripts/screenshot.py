@@ -25,6 +25,9 @@ ARGS = ["--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-u
         "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"]
 
 
+BAND_PX = 2000   # height of one capture band of the desktop screenshot
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "screenshot.png")
@@ -59,7 +62,16 @@ def main() -> int:
             pg.wait_for_timeout(5000)  # let the viewer draw the animation
             out.parent.mkdir(parents=True, exist_ok=True)
             if viewport["width"] >= 600:
-                pg.screenshot(path=str(out), full_page=True)
+                # in bands, stitched: one full-page capture of a page this tall (~9000 px) with
+                # software WebGL repeated the page's head below ~7900 px instead of its end
+                height = int(pg.evaluate("document.documentElement.scrollHeight"))
+                page = Image.new("RGB", (viewport["width"], height), "white")
+                for top in range(0, height, BAND_PX):
+                    band = min(BAND_PX, height - top)
+                    shot = pg.screenshot(full_page=True, clip={"x": 0, "y": top, "width": viewport["width"],
+                                                               "height": band})
+                    page.paste(Image.open(io.BytesIO(shot)).convert("RGB"), (0, top))
+                page.save(out)
             else:
                 # A phone page is ~8 screens tall: show three screens side by side (the prompt, the
                 # controls, the result), as a phone shows them.
