@@ -35,6 +35,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
+from omni.data.captions import named_side, swap_sides
 from omni.meta_json import read_meta_json
 from omni.motion import skeleton as sk
 from omni.motion.representation import facing_yaw, mirror_joints, rotate_yaw
@@ -240,8 +241,6 @@ class RetrievalBank:
         # (captions,) each caption's clip's kind index (-1 unknown): read by every query
         self.caption_kind = (caption_kind(self.pair_kind, caption_clip, caption_mirror)
                              if self.kinds is not None else None)
-        from omni.data.captions import named_side
-
         # (captions,) the one side each caption names: "left" / "right" / "" (none or both)
         self.caption_side = np.array([named_side(c) or "" for c in captions])
 
@@ -404,8 +403,6 @@ class RetrievalBank:
         words ``prompt``, when given): its cosine similarity plus ``KIND_WEIGHT`` × the
         probability that the prompt asks for its clip's kind, minus ``SIDE_PENALTY`` if it names
         the other side than the prompt (see the module docstring)."""
-        from omni.data.captions import named_side
-
         scores = (self.caption_emb @ self._unit_query(text_emb)).numpy().astype(np.float64)
         probs = self.kind_probs(text_emb)
         if probs is not None:
@@ -413,7 +410,7 @@ class RetrievalBank:
             scores = scores + KIND_WEIGHT * np.where(kind >= 0, probs[np.maximum(kind, 0)], 0.0)
         side = named_side(prompt) if prompt else None
         if side is not None:
-            scores = scores - SIDE_PENALTY * (self.caption_side == ("right" if side == "left" else "left"))
+            scores = scores - SIDE_PENALTY * (self.caption_side == swap_sides(side))
         return scores
 
     def text_scores(self, text_emb: torch.Tensor, prompt: str | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -118,7 +118,7 @@ def test_a_caption_of_the_other_side_is_ruled_out(pipe_and_bank):
     drop = plain - worded
     assert np.allclose(drop[sorted(rights)], SIDE_PENALTY) and np.allclose(np.delete(drop, sorted(rights)), 0.0)
     assert np.array_equal(bank.caption_scores(q, "a person bows"), plain)
-    # the best start for a left-sided prompt is never a caption of the right side
+    # the best matches for a left-sided prompt are never captions of the right side
     for m in bank.query(q, k=3, prompt=prompt):
         assert bank.caption_side[bank.captions.index(m.caption)] != "right", m.caption
 

@@ -400,5 +400,5 @@ def motion_kind(entry: dict, mirrored: bool) -> str | None:
 
 
 __all__: Sequence[str] = ("captions_for", "pos_tokens", "humanml_text_line", "swap_sides", "named_side",
-                          "infer_dataset", "mirrored_content", "motion_kind", "cmu_action", "CMU_ACTION_WORDS", "all_labels",
-                          "CONTENT_PHRASES", "STYLE_PHRASES", "STYLES")
+                          "infer_dataset", "mirrored_content", "motion_kind", "cmu_action", "CMU_ACTION_WORDS",
+                          "all_labels", "CONTENT_PHRASES", "STYLE_PHRASES", "STYLES")
