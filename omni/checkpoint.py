@@ -62,6 +62,18 @@ def _norm_arrays(norm: Any, names: tuple[str, ...], label: str) -> list[np.ndarr
     return out
 
 
+def check_checkpoint_target(directory: Path) -> None:
+    """Refuse a folder :func:`save_checkpoint` cannot swap in: it writes ``<dir>.tmp`` beside
+    ``directory`` and renames it over, so a symbolic link would be replaced by a real folder
+    (and the link's target left behind) or, with ``<dir>.old`` a link, the swap fails halfway."""
+    for path in (directory, directory.with_name(directory.name + ".tmp"), directory.with_name(directory.name + ".old")):
+        if path.is_symlink():
+            raise ValueError(f"checkpoint folder {path} is a symbolic link; a checkpoint is written beside "
+                             f"its folder and renamed into place: give the real folder instead")
+    if directory.exists() and not directory.is_dir():
+        raise ValueError(f"checkpoint folder {directory} exists and is not a folder")
+
+
 def save_checkpoint(
     directory: str | Path,
     model: CMDM,
@@ -80,6 +92,7 @@ def save_checkpoint(
     trainer_state.pt.
     """
     directory = Path(directory)
+    check_checkpoint_target(directory)
     if not isinstance(model, CMDM):
         raise ValueError(f"model must be a CMDM, got {type(model).__name__}")
     if model.config != model_config:

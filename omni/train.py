@@ -27,8 +27,8 @@ import torch.distributed as dist
 from torch import Tensor
 from tqdm.auto import tqdm
 
-from omni.checkpoint import (TRAINING_FILE, load_checkpoint, load_official_state_dict, load_trainer_state,
-                             save_checkpoint)
+from omni.checkpoint import (TRAINING_FILE, check_checkpoint_target, load_checkpoint, load_official_state_dict,
+                             load_trainer_state, save_checkpoint)
 from omni.model import CMDM, ModelConfig
 from omni.text import TEXT_ENCODER_DIMS, shared_text_encoder
 
@@ -83,6 +83,11 @@ class TrainConfig:
     # train only the skip's blur gates (ModelConfig.skip_smoothing), everything else frozen: a
     # fast fit of newly grown gates (no backward pass through the network)
     fit_skip_smoothing_only: bool = False
+    # keep the input skip's gates (skip gate and blur gates) as they are while the rest trains: a
+    # joint fine-tune moves them at SKIP_GATE_LR_SCALE x its rate (measured on the shipped model,
+    # lr 4e-5, 300 steps: the skip gate's weight moved by 86 % of its norm, the blur gates' by 37 %,
+    # and the motion was damped: median acceleration ratio 1.00 -> 0.81)
+    freeze_skip_gates: bool = False
     # share of items whose t is drawn from the lower half [0, T/2) instead of [0, T): the regime a
     # retrieval-started sample (init strength 0.5) runs in, where the network damps rare kinds
     low_noise_share: float = 0.0
@@ -125,8 +130,12 @@ class TrainConfig:
             raise ValueError(f"text_tokens must be an int in 0..64, got {self.text_tokens!r}")
         if self.time_limit is not None and self.time_limit <= 0:
             raise ValueError(f"time_limit must be > 0 minutes, got {self.time_limit}")
+        if self.freeze_skip_gates and self.fit_skip_smoothing_only:
+            raise ValueError("freeze_skip_gates and fit_skip_smoothing_only contradict each other: "
+                             "one trains only the blur gates, the other everything but the gates")
         if not self.data.is_dir():
             raise ValueError(f"data folder {self.data} does not exist")
+        check_checkpoint_target(self.out)  # now, not at the first save minutes into the run
 
 
 def masked_l2(pred: Tensor, target: Tensor, frame_mask: Tensor) -> Tensor:
@@ -320,7 +329,13 @@ class Trainer:
                                  "(grow them with skip_smoothing=True)")
             for n, p in self.model.named_parameters():
                 p.requires_grad_(n.startswith("skip_smooth."))
-        gate = [p for n, p in self.model.named_parameters() if n.startswith(gated)]
+        if cfg.freeze_skip_gates:
+            if not self.model_config.input_skip:
+                raise ValueError("freeze_skip_gates keeps the input skip's gates fixed: the model has none")
+            for n, p in self.model.named_parameters():
+                if n.startswith(gated):
+                    p.requires_grad_(False)
+        gate = [p for n, p in self.model.named_parameters() if n.startswith(gated)]  # frozen ones get no grad
         rest = [p for n, p in self.model.named_parameters() if not n.startswith(gated)]
         groups = [{"params": rest, "lr_scale": 1.0}] + ([{"params": gate, "lr_scale": SKIP_GATE_LR_SCALE}] if gate else [])
         self.optimizer = torch.optim.AdamW(groups, lr=cfg.lr, weight_decay=cfg.weight_decay)

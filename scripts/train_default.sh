@@ -13,7 +13,8 @@
 # walks damped (docs/RESULTS.md). The shipped model is runs/v4 plus a last stage,
 # scripts/fit_skip_smoothing.sh (runs/v8: the input skip's blur gates grown and fitted alone,
 # 300 steps). BALANCE_KINDS / LOW_NOISE_SHARE / ACCEL_* default to the shipped
-# model's recipe (0.02 / 0 / off).
+# model's recipe (0.02 / 0 / off). FREEZE_SKIP_GATES=1: the input skip's gates stay as fitted
+# (a joint fine-tune of the shipped model otherwise moves them at 50x the rate and damps it).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-runs/v3}
@@ -22,6 +23,7 @@ ARGS=(--data data/omni_mocap --out "$OUT" --steps "${STEPS:-200000}" --batch-siz
       --grad-clip 1.0 --joint-sampling multi --save-every 100 --val-every 400 --keep-every 400 --seed 1
       --bf16 auto --ema-decay 0.999 --hint-drop-prob 0.2 --vel-weight 1.0 --accel-weight "${ACCEL_WEIGHT:-0}" --accel-max-t "${ACCEL_MAX_T:-1000}" --foot-weight 30 --balance-kinds "${BALANCE_KINDS:-0.02}" --low-noise-share "${LOW_NOISE_SHARE:-0}" --input-skip on --text-tokens 16
       --init-from "${INIT:-omni/weights/default}" --time-limit "${TIME_LIMIT:-120}")
+[ -n "${FREEZE_SKIP_GATES:-}" ] && ARGS+=(--freeze-skip-gates)
 [ -f "$OUT/training.json" ] && ARGS+=(--resume)
 # bf16 auto: on CUDA only. On CPU it pays only where the CPU has bf16 units (AMX: ~1.5x faster
 # steps); on an AVX2-only CPU (AMD EPYC) autocast made a step 15x slower (63 s vs 4.2 s, measured).

@@ -246,6 +246,26 @@ def test_save_load_round_trip_bitwise(tmp_path: Path, norms):
     assert DEFAULT_CHECKPOINT_DIR.parts[-2:] == ("weights", "default")
 
 
+def test_save_refuses_a_linked_folder_and_leaves_it_alone(tmp_path: Path, norms):
+    """A symbolic link as the checkpoint folder: save refuses before writing anything, naming the
+    link (the swap-in by renaming would replace the link, and the link's target kept its old
+    files), and the training config refuses it at once, not at the first save."""
+    from omni.train import TrainConfig
+    cfg = ModelConfig.tiny()
+    target, link = tmp_path / "real", tmp_path / "link"
+    target.mkdir()
+    (target / "keep.txt").write_text("x")
+    link.symlink_to(target, target_is_directory=True)
+    with pytest.raises(ValueError, match=r"link.*symbolic link"):
+        save_checkpoint(link, CMDM(cfg), cfg, *norms)
+    assert link.is_symlink() and sorted(p.name for p in target.iterdir()) == ["keep.txt"]
+    assert not (tmp_path / "link.tmp").exists()
+    data = tmp_path / "data"
+    data.mkdir()
+    with pytest.raises(ValueError, match="symbolic link"):
+        TrainConfig(data=data, out=link)
+
+
 def test_official_pt_round_trip_and_convert(tmp_path: Path, norms, reference_dir: Path):
     cfg = ModelConfig.official()
     torch.manual_seed(4)

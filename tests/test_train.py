@@ -374,6 +374,29 @@ def test_fit_skip_smoothing_only_moves_the_blur_gates_and_nothing_else(tiny_data
         Trainer(_cfg(tiny_data, tmp_path / "bad", init_from=base, fit_skip_smoothing_only=True, steps=1))
 
 
+def test_freeze_skip_gates_trains_everything_but_the_input_skip(tiny_data: Path, tmp_path: Path):
+    """--freeze-skip-gates: a joint step moves the network and leaves the skip gate and the fitted
+    blur gates exactly as they were; a model without an input skip, or the flag together with
+    --fit-skip-smoothing-only, is refused with the reason."""
+    plain, base, fitted = tmp_path / "plain", tmp_path / "base", tmp_path / "fitted"
+    train(_cfg(tiny_data, plain, steps=1))
+    train(_cfg(tiny_data, base, input_skip=True, steps=2))
+    train(_cfg(tiny_data, fitted, init_from=base, skip_smoothing=True, fit_skip_smoothing_only=True, steps=2))
+    tr = Trainer(_cfg(tiny_data, tmp_path / "joint", init_from=fitted, freeze_skip_gates=True, steps=1))
+    before = {k: v.clone() for k, v in tr.model.state_dict().items()}
+    # fitted, so "unchanged" is not "still zero"
+    assert before["skip_smooth.bias"].abs().max() > 0 and before["skip_gate.bias"].abs().max() > 0
+    tr.train_step(next(tr._batches()))
+    changed = {k for k, v in tr.model.state_dict().items() if not torch.equal(v, before[k])}
+    assert not any(k.startswith(("skip_smooth.", "skip_gate.")) for k in changed)
+    assert "output_process.poseFinal.weight" in changed
+    with pytest.raises(ValueError, match="freeze_skip_gates.*has none"):
+        Trainer(_cfg(tiny_data, tmp_path / "bad", init_from=plain, freeze_skip_gates=True, steps=1))
+    with pytest.raises(ValueError, match="contradict"):
+        _cfg(tiny_data, tmp_path / "bad2", init_from=fitted, freeze_skip_gates=True,
+             fit_skip_smoothing_only=True, steps=1)
+
+
 def test_foot_contact_loss_measures_planted_feet_sliding(reference_dir: Path):
     """MDM's foot-contact loss: a real walk pays only its own small contact motion; the same walk
     with the whole body drifting sideways (planted feet sliding) pays more; frames outside the

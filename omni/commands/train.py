@@ -64,6 +64,8 @@ def register(parser: argparse.ArgumentParser) -> None:
                              "drop its input's white noise (needs the input skip; default: the model's)")
     parser.add_argument("--fit-skip-smoothing-only", action="store_true",
                         help="train only the skip's blur gates, everything else frozen (a fast fit of grown gates)")
+    parser.add_argument("--freeze-skip-gates", action="store_true",
+                        help="keep the input skip's gates (skip gate, blur gates) as they are while the rest trains")
     parser.add_argument("--text-tokens", type=int, default=None,
                         help="per-word text tokens (0 = official pooled layout; default: the model's)")
     parser.add_argument("--keep-every", type=int, default=0,
@@ -89,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
         input_skip=None if args.input_skip is None else args.input_skip == "on",
         skip_smoothing=None if args.skip_smoothing is None else args.skip_smoothing == "on",
         fit_skip_smoothing_only=args.fit_skip_smoothing_only,
+        freeze_skip_gates=args.freeze_skip_gates,
         keep_every=args.keep_every,
     )
     summary = train(config)
