@@ -79,6 +79,10 @@ SETTINGS: dict[str, dict] = {
     "eta0.5": {"preset": "default", "eta": 0.5},
     # What the studio shows (its foot-cleanup toggle is on by default).
     "default_cleanup": {"preset": "default", "foot_cleanup": True},
+    # fewer L-BFGS iterations on the last steps / in the polish, for speed: measured (2 seeds) the
+    # keys missed by twice as much (in-between 0.30 -> 0.67 cm, pelvis circle 0.66 -> 1.36 / 1.45 cm)
+    "late50": {"preset": "default", "guidance_iters_late": 50},
+    "polish100": {"preset": "default", "guidance_polish_iters": 100},
 }
 
 

@@ -16,8 +16,9 @@ with another sampler / step count.
 
 ``kind_accuracy``: for every user prompt of every label (two picks each, seeds 0 and 1), the
 share whose retrieved clip is of the prompt's label, ranking by caption similarity plus the
-bank's kind classifier and the prompt's side word (the default), without the side word, and by
-similarity alone (classifier and side word switched off).
+bank's kind classifier, the prompt's side word and its style words (the default), without the
+style words, without the side word too, and by similarity alone (classifier, side and style
+words switched off).
 """
 from __future__ import annotations
 
@@ -56,7 +57,7 @@ def real_acceleration_by_label(data: Path, labels: list[str]) -> dict[str, float
 
 def kind_accuracy(pipe, data: Path) -> dict:
     """Does retrieval start a prompt from a clip of its own label? With and without the kind
-    classifier and the side words (see the module docstring)."""
+    classifier, the side words and the style words (see the module docstring)."""
     import copy
 
     from omni.eval.probes import action_label
@@ -64,14 +65,16 @@ def kind_accuracy(pipe, data: Path) -> dict:
 
     meta = json.loads((data / "meta.json").read_text())
     original = pipe.retrieval_bank
-    no_side = copy.copy(original)
+    no_style = copy.copy(original)
+    no_style.caption_styles = np.zeros_like(original.caption_styles)
+    no_side = copy.copy(no_style)
     no_side.caption_side = np.full(len(original.captions), "")
     plain = copy.copy(no_side)
     plain.kinds = plain.pair_kind = plain.kind_weight = plain.kind_bias = None
     out: dict = {}
     try:
-        for name, bank in (("similarity_kind_and_side", original), ("similarity_and_kind", no_side),
-                           ("similarity_only", plain)):
+        for name, bank in (("similarity_kind_side_and_style", original), ("similarity_kind_and_side", no_style),
+                           ("similarity_and_kind", no_side), ("similarity_only", plain)):
             pipe.retrieval_bank, hits = bank, {}
             for lab, prompts in USER_PROMPTS.items():
                 got = []

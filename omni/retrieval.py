@@ -35,7 +35,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
-from omni.data.captions import named_side, swap_sides
+from omni.data.captions import caption_styles, named_side, named_styles, swap_sides
 from omni.meta_json import read_meta_json
 from omni.motion import skeleton as sk
 from omni.motion.representation import facing_yaw, mirror_joints, rotate_yaw
@@ -51,6 +51,7 @@ KIND_WEIGHT = 0.25        # a prompt surely asking for a clip's kind of motion a
 KIND_TEMPERATURE = 10.0   # the kind classifier's logits are this times a projection of the unit embedding
 KIND_WEIGHT_DECAY = 1e-3  # its L2 penalty (0.9-0.91 of the user prompts' kinds right over 1e-4 .. 1e-2)
 SIDE_PENALTY = 1.0        # a caption naming the other side than the prompt loses this much relevance (rules it out)
+STYLE_PENALTY = 0.1       # a caption naming a style (manner) the prompt does not ask for loses this much
 
 
 def stats_fingerprint(feature_norm: Any) -> str:
@@ -243,6 +244,12 @@ class RetrievalBank:
                              if self.kinds is not None else None)
         # (captions,) the one side each caption names: "left" / "right" / "" (none or both)
         self.caption_side = np.array([named_side(c) or "" for c in captions])
+        # (captions, styles) which styles each caption names, "normal" left out (a normal walk is
+        # what an unstyled prompt asks for)
+        named = [caption_styles(c) - {"normal"} for c in captions]
+        self.style_names = sorted(set().union(*named))
+        self.caption_styles = np.array([[st in n for st in self.style_names] for n in named], dtype=bool
+                                       ).reshape(len(captions), len(self.style_names))
 
     # ------------------------------------------------------------------ build / io
     @classmethod
@@ -402,7 +409,8 @@ class RetrievalBank:
         """``(captions,)`` each caption's relevance to a prompt (pooled embedding ``[D]``; its
         words ``prompt``, when given): its cosine similarity plus ``KIND_WEIGHT`` × the
         probability that the prompt asks for its clip's kind, minus ``SIDE_PENALTY`` if it names
-        the other side than the prompt (see the module docstring)."""
+        the other side than the prompt and ``STYLE_PENALTY`` if it names a style the prompt does
+        not (see the module docstring)."""
         scores = (self.caption_emb @ self._unit_query(text_emb)).numpy().astype(np.float64)
         probs = self.kind_probs(text_emb)
         if probs is not None:
@@ -411,6 +419,10 @@ class RetrievalBank:
         side = named_side(prompt) if prompt else None
         if side is not None:
             scores = scores - SIDE_PENALTY * (self.caption_side == swap_sides(side))
+        if prompt:
+            asked = np.isin(self.style_names, list(named_styles(prompt)))
+            unasked = self.caption_styles.any(1) & ~self.caption_styles[:, asked].any(1)
+            scores = scores - STYLE_PENALTY * unasked
         return scores
 
     def text_scores(self, text_emb: torch.Tensor, prompt: str | None = None) -> tuple[np.ndarray, np.ndarray]:

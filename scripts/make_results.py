@@ -106,10 +106,12 @@ def retrieval_section(d: dict) -> list[str]:
     if d.get("kind_accuracy"):
         k = d["kind_accuracy"]
         out += ["", f"Which clip a prompt starts from (`kind_accuracy`: every user prompt of every label, two picks "
-                f"each): a clip of the prompt's own label {_f(k['similarity_kind_and_side']['share'], 2)} of the "
-                f"time, ranking by caption similarity plus the bank's kind classifier, with captions of the other "
-                f"side than the prompt's side word ruled out (the default); "
-                f"{_f(k['similarity_and_kind']['share'], 2)} without the side words, "
+                f"each): a clip of the prompt's own label {_f(k['similarity_kind_side_and_style']['share'], 2)} of "
+                f"the time, ranking by caption similarity plus the bank's kind classifier, with captions of the "
+                f"other side than the prompt's side word ruled out and captions of a style the prompt does not "
+                f"name ranked lower (the default); "
+                f"{_f(k['similarity_kind_and_side']['share'], 2)} without the style words, "
+                f"{_f(k['similarity_and_kind']['share'], 2)} without the side words too, "
                 f"{_f(k['similarity_only']['share'], 2)} by similarity alone (left / right and forward / back swapped)."]
     out += ["", "Probe pass rate per label:", "", *_header("start", *labels)]
     for r in d["rows"]:

@@ -46,6 +46,9 @@ def test_quality_config_validation():
         QualityConfig(control_settings=("sparse_3",))
     with pytest.raises(ValueError, match="num_samples"):
         QualityConfig(num_samples=-1)
+    for seeds in (0, 65):   # refused up front, not minutes into the run by the generator
+        with pytest.raises(ValueError, match="prompt_seeds: 1 to 64"):
+            QualityConfig(prompt_seeds=seeds)
 
 
 @pytest.fixture(scope="module")

@@ -103,21 +103,73 @@ def test_named_side_reads_one_side_only():
         assert named_side(swap_sides(text)) != named_side(text) is not None
 
 
+def test_named_styles_reads_the_manner_words():
+    from omni.data.captions import named_styles
+
+    assert named_styles("someone says goodbye, waving both arms timidly") == {"not-confident"}
+    assert named_styles("a tired man walks") == {"tired", "exhausted"} and named_styles("like a child") == {"childish"}
+    # no style: plain prompts, the subjects users type, action words ("a lively dance", "walks slowly")
+    for text in ("a person waves", "a woman walks across the room", "a man is running fast",
+                 "does a lively dance routine", "strolls slowly", "an athlete runs at full stride"):
+        assert named_styles(text) == frozenset(), text
+
+
+
+def test_caption_styles_reads_the_phrases_captions_are_written_with():
+    from omni.data.captions import caption_styles, captions_for
+
+    assert caption_styles("a person raises both hands and waves bye-bye with their chest out.") == {"proud"}
+    assert caption_styles("Wearily, someone walks.") == {"tired", "exhausted"}
+    assert caption_styles("An elderly person walks") == {"old", "elderly"}
+    assert caption_styles("in a relaxed way, the person waves.") == {"normal"}
+    # an action word is no manner ("lively dance"); a generic subject is no style
+    assert caption_styles("someone does a lively dance routine") == frozenset()
+    assert caption_styles("the person bows in a lively way") == {"active"}
+    # every caption of a styled take names its style (its manner phrase or its subject) or none
+    for style in ("sad", "proud", "childish", "giant"):
+        captions = captions_for("walk", style, "dataset-1")
+        assert all(caption_styles(c) in (frozenset(), {style}) for c in captions), captions
+        assert any(caption_styles(c) == {style} for c in captions), captions
+
+
+def test_a_caption_of_a_style_not_asked_for_ranks_lower(pipe_and_bank):
+    """A prompt naming no style takes STYLE_PENALTY off every caption naming a style other than
+    normal and nothing off the rest; a prompt naming a style spares that style's captions."""
+    from omni.data.captions import caption_styles, named_styles
+    from omni.retrieval import STYLE_PENALTY
+
+    pipe, bank, _, _ = pipe_and_bank
+    styles = [caption_styles(c) - {"normal"} for c in bank.captions]
+    styled = np.array([bool(s) for s in styles])
+    assert styled.any() and not styled.all(), "the tiny dataset has styled and unstyled captions"
+    q = pipe.text_encoder.encode(["a person walks"])[0]
+    drop = bank.caption_scores(q) - bank.caption_scores(q, "a person walks")
+    assert np.allclose(drop[styled], STYLE_PENALTY) and np.allclose(drop[~styled], 0.0)
+    style = sorted(next(s for s in styles if s))[0]
+    word = next(w for w in ("sadly", "tiredly", "happily", "angrily", "proudly", "timidly", "like a child",
+                            "like a giant", "energetically", "in a feminine way", "like an old person",
+                            "in a youthful way", "in a masculine way", "like a thug", "theatrically")
+                if style in named_styles(w))
+    drop = bank.caption_scores(q) - bank.caption_scores(q, f"a person walks {word}")
+    spared = np.array([bool(s & named_styles(word)) for s in styles])
+    assert spared.any() and np.allclose(drop[spared], 0.0) and np.allclose(drop[styled & ~spared], STYLE_PENALTY)
+
+
 def test_a_caption_of_the_other_side_is_ruled_out(pipe_and_bank):
     """A prompt naming one side takes SIDE_PENALTY off every caption naming the other side, and
-    nothing off the rest; a prompt naming no side (or no words) ranks as before."""
+    nothing off the rest; a prompt naming no side ranks as before."""
+    from omni.data.captions import named_styles
     from omni.retrieval import SIDE_PENALTY
 
     pipe, bank, _, _ = pipe_and_bank
-    lefts = [i for i, side in enumerate(bank.caption_side) if side == "left"]
+    lefts = [i for i, side in enumerate(bank.caption_side) if side == "left" and not named_styles(bank.captions[i])]
     rights = set(i for i, side in enumerate(bank.caption_side) if side == "right")
     assert lefts and rights, "the tiny dataset has captions of both sides"
     prompt = bank.captions[lefts[0]]
     q = pipe.text_encoder.encode([prompt])[0]
-    plain, worded = bank.caption_scores(q), bank.caption_scores(q, prompt)
-    drop = plain - worded
+    sideless, worded = bank.caption_scores(q, "a person bows"), bank.caption_scores(q, prompt)  # neither names a style
+    drop = sideless - worded
     assert np.allclose(drop[sorted(rights)], SIDE_PENALTY) and np.allclose(np.delete(drop, sorted(rights)), 0.0)
-    assert np.array_equal(bank.caption_scores(q, "a person bows"), plain)
     # the best matches for a left-sided prompt are never captions of the right side
     for m in bank.query(q, k=3, prompt=prompt):
         assert bank.caption_side[bank.captions.index(m.caption)] != "right", m.caption

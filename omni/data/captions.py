@@ -167,6 +167,63 @@ CMU_PHRASES: dict[str, list[str]] = {
 }
 
 
+# Words of the style tables that say nothing about a style ("in a ... way", "like a ...") or
+# name no one style's manner ("man" / "woman" are subjects users type without asking for one).
+_STYLE_FILLER = frozenset({"a", "an", "and", "as", "if", "in", "like", "of", "the", "with", "way", "manner",
+                           "mood", "look", "body", "movements", "attitude", "person", "man", "woman", "{pos}",
+                           "full", "completely", "care", "force", "style", "strong", "street"})
+
+
+def _style_words() -> dict[str, frozenset[str]]:
+    """Word -> the styles whose manner phrases or implied subjects use it (``STYLE_PHRASES``),
+    leaving out filler and every word of an action phrase ("does a lively dance routine",
+    "walks slowly" name no style)."""
+    def words(text: str) -> set[str]:
+        return set(re.findall(r"[a-z{}-]+", text.lower()))
+
+    action = set().union(*(words(p) for table in CONTENT_PHRASES.values() for ps in table.values() for p in ps),
+                         *(words(p) for ps in CMU_PHRASES.values() for p in ps))
+    out: dict[str, set[str]] = {}
+    for style, (manners, subjects) in STYLE_PHRASES.items():
+        for text in manners + [subject for subject, _ in subjects]:
+            for w in words(text) - _STYLE_FILLER - action:
+                out.setdefault(w, set()).add(style)
+    return {w: frozenset(v) for w, v in out.items()}
+
+
+def named_styles(text: str) -> frozenset[str]:
+    """The Bandai styles a free text (a prompt) names by a word of their manner phrases or
+    subjects ("timidly" -> not-confident, "a tired man" -> tired / exhausted, "like a child" ->
+    childish); empty for a text that names none ("a person waves")."""
+    found = [_STYLE_WORDS[w] for w in re.findall(r"[a-z-]+", text.lower()) if w in _STYLE_WORDS]
+    return frozenset().union(*found)
+
+
+def caption_styles(caption: str) -> frozenset[str]:
+    """The styles whose manner phrase or implied subject a caption of :func:`captions_for`
+    contains verbatim ("... waves bye-bye with their chest out" -> proud, "a man bows" ->
+    masculine / masculinity); "normal" for its manner phrases ("calmly"); empty for none."""
+    found = [_STYLE_OF_PHRASE[m.lower()] for m in _STYLE_PHRASE_PATTERN.findall(caption)]
+    return frozenset().union(*found)
+
+
+def _style_phrases() -> dict[str, frozenset[str]]:
+    """Every manner phrase and implied subject (``{pos}`` spelled out) -> the styles using it."""
+    out: dict[str, set[str]] = {}
+    for style, (manners, subjects) in STYLE_PHRASES.items():
+        for phrase in manners + [subject for subject, _ in subjects]:
+            for pos in (("his", "her", "their") if "{pos}" in phrase else ("",)):
+                out.setdefault(phrase.replace("{pos}", pos).lower(), set()).add(style)
+    return {p: frozenset(v) for p, v in out.items()}
+
+
+_STYLE_OF_PHRASE = _style_phrases()
+# one alternation, longest phrases first ("as if exhausted" before a shorter phrase inside it)
+_STYLE_PHRASE_PATTERN = re.compile(r"\b(" + "|".join(re.escape(p) for p in sorted(_STYLE_OF_PHRASE, key=len, reverse=True))
+                                   + r")\b", re.IGNORECASE)
+_STYLE_WORDS = _style_words()
+
+
 def _content_key(s: str) -> str:
     return str(s).strip().lower().replace("_", "-").replace(" ", "-")
 
@@ -399,6 +456,7 @@ def motion_kind(entry: dict, mirrored: bool) -> str | None:
     return mirrored_content(content) if mirrored else content
 
 
-__all__: Sequence[str] = ("captions_for", "pos_tokens", "humanml_text_line", "swap_sides", "named_side",
+__all__: Sequence[str] = ("captions_for", "pos_tokens", "humanml_text_line", "swap_sides", "named_side", "named_styles",
+                          "caption_styles",
                           "infer_dataset", "mirrored_content", "motion_kind", "cmu_action", "CMU_ACTION_WORDS",
                           "all_labels", "CONTENT_PHRASES", "STYLE_PHRASES", "STYLES")

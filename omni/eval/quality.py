@@ -94,8 +94,10 @@ class QualityConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ValueError(f"{name}: must be a non-negative integer, got {v!r}")
-        if self.prompt_seeds > 64:
-            raise ValueError(f"prompt_seeds: at most 64 samples per prompt, got {self.prompt_seeds}")
+        if not 1 <= self.prompt_seeds <= 64:
+            # the probe and realism tables are built from these samples: none would leave the
+            # report without its first two sections (the generator refused 0 only minutes in)
+            raise ValueError(f"prompt_seeds: 1 to 64 samples per prompt, got {self.prompt_seeds}")
         if not isinstance(self.options, dict) or any(not isinstance(k, str) for k in self.options):
             raise ValueError("options: must be a dict of keyword options for OmniControlPipeline.generate")
 
