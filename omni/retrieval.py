@@ -16,7 +16,11 @@ and similarity alone started the wrong side or direction for about half of the s
 user prompts (measured: benchmarks/retrieval.py, ``kind_accuracy``). The words themselves
 settle the side: a caption that names the other side than the prompt (``named_side``: "left"
 without "right" or the reverse) loses ``SIDE_PENALTY``, since the embedding and the
-classifier still started "angling off to his left" from a right-veering walk.
+classifier still started "angling off to his left" from a right-veering walk. And the style: a
+caption naming a style (``caption_styles``: "timidly", "like an old person"; most Bandai takes
+have one) that the prompt does not name (``named_styles``) loses ``STYLE_PENALTY``: an unstyled
+"someone is waving both hands in greeting" started from a timid wave below the shoulders that
+the model made into no wave at all (measured: probes 0.898 -> 0.920 on the A/B, FID 0.222 -> 0.212).
 
 Compact by construction: joints, not features (66 numbers a frame instead of 263; features are
 rebuilt by :func:`omni.motion.representation.joints_to_features` for the one clip in use), the

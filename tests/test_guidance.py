@@ -321,3 +321,25 @@ def test_root_height_scale_moves_the_limb_before_the_body(norms, reference_dir):
     assert torch.equal(outs[0], outs[1])
     with pytest.raises(ValueError, match="root_height_scale"):
         base.replace(root_height_scale=0.0)
+
+
+def test_bone_lengths_are_each_joint_to_its_parent():
+    """bone_lengths (a slice and one index_select, for speed) against the skeleton's parents
+    one bone at a time, values and gradients; and a real clip's bones match the skeleton's."""
+    from omni.guidance import bone_lengths
+    from omni.motion.representation import TARGET_BONE_LENGTHS
+    from omni.motion.skeleton import PARENTS
+
+    torch.manual_seed(0)
+    joints = torch.randn(2, 5, 22, 3, dtype=torch.float64, requires_grad=True)
+    got = bone_lengths(joints)
+    want = torch.stack([torch.linalg.vector_norm(joints[:, :, j] - joints[:, :, PARENTS[j]], dim=-1)
+                        for j in range(1, 22)], -1)
+    assert got.shape == (2, 5, 21) and torch.equal(got, want)
+    g_got, = torch.autograd.grad(got.pow(2).sum(), joints)
+    g_want, = torch.autograd.grad(want.pow(2).sum(), joints)
+    assert torch.allclose(g_got, g_want, atol=1e-12)
+    rest = torch.zeros(1, 1, 22, 3, dtype=torch.float64)   # a chain laid out along x with the skeleton's lengths
+    for j in range(1, 22):
+        rest[0, 0, j] = rest[0, 0, PARENTS[j]] + torch.tensor([float(TARGET_BONE_LENGTHS[j]), 0.0, 0.0])
+    assert torch.allclose(bone_lengths(rest)[0, 0], torch.as_tensor(TARGET_BONE_LENGTHS[1:], dtype=torch.float64))
