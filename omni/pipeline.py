@@ -62,6 +62,9 @@ __all__ = ["OmniControlPipeline", "GenerationResult", "GenerationCancelled", "PR
 PRESETS: dict[str, SamplingConfig] = SAMPLING_PRESETS
 MAX_SAMPLES = 64
 RETRIEVAL_MARGIN = 0.05      # clips within this caption similarity of the best are equally good starts
+# a start whose feet travel at most this far (m, any foot joint from its first frame) stands in
+# place: the bank's waves, raises, bows and byes travel 1-11 cm, its punches, jumps, kicks 0.5-1.8 m
+STILL_FEET_M = 0.15
 
 
 def _walked(known: tuple[torch.Tensor, torch.Tensor] | None) -> tuple[torch.Tensor, torch.Tensor] | None:
@@ -307,7 +310,8 @@ class OmniControlPipeline:
         settings = {"sampler": config.sampler, "steps": config.steps, "cfg_scale": config.cfg_scale,
                     "eta": config.eta, "realism": config.realism, "foot_cleanup": bool(cleanup),
                     "init": init, "init_strength": float(config.init_strength), "init_fit": config.init_fit,
-                    "route_legs": config.route_legs and init == "retrieval"}
+                    "route_legs": config.route_legs and init == "retrieval",
+                    "still_legs": config.still_legs and init == "retrieval"}
         return spec, n, settings, config.guidance
 
     # ------------------------------------------------------------------ generate
@@ -385,7 +389,8 @@ class OmniControlPipeline:
             init_x0, init_report = self.retrieval_init(text, n, nb, int(seed), frames, *fit)
             start = max(0, min(diffusion.num_timesteps - 1,
                                int(round(settings["init_strength"] * diffusion.num_timesteps)) - 1))
-        known = self._walked_legs(init_x0, init_report, [n] * nb) if settings["route_legs"] else None
+        known = self._kept_legs(init_x0, init_report, [n] * nb, settings,
+                                [bool(mask_np.any()) or extra is not None] * nb)
         try:
             x0 = sample(denoiser, (nb, frames, self.config.num_features), diffusion, init=init_x0, start=start,
                         known=known,   # on every step: released for the last tenth, the root drifted 0.8 m
@@ -505,8 +510,8 @@ class OmniControlPipeline:
             init_x0 = torch.cat([x for x, _ in picks])
             start = max(0, min(diffusion.num_timesteps - 1,
                                int(round(settings["init_strength"] * diffusion.num_timesteps)) - 1))
-            if settings["route_legs"]:
-                known = self._walked_legs(init_x0, [r[0] for _, r in picks], lens.tolist())
+            known = self._kept_legs(init_x0, [r[0] for _, r in picks], lens.tolist(), settings,
+                                    mask.flatten(1).any(1).tolist())
         guide_fn = (guide.guide_fn(guide.targets_from_hint(hint, mask), mask, _walked(known))
                     if guide and bool(mask.any()) else None)
         x0 = sample(denoiser, (b, frames, self.config.num_features), diffusion, init=init_x0, start=start,
@@ -541,31 +546,51 @@ class OmniControlPipeline:
             window, how = bank.window(pick, length, rng)
             feats = joints_to_features(window)  # (length, 263), re-origined and facing +z
             out[i, :length] = torch.as_tensor(self.feature_norm.normalize(feats), dtype=torch.float32)
+            feet = window[:, (*sk.FOOT_LEFT, *sk.FOOT_RIGHT)]
+            travel = float(np.linalg.norm(feet - feet[:1], axis=-1).max())
             report.append({"clip": bank.clip_ids[pick.clip], "mirrored": pick.mirror, "caption": pick.caption,
                            "kind": bank.kind_of(pick.clip, pick.mirror), "score": round(pick.score, 4),
                            **pick.fit, "window": how,
-                           "walked": pick.path is not None, "borrowed": pick.borrowed})
+                           "walked": pick.path is not None, "borrowed": pick.borrowed,
+                           "stands": travel <= STILL_FEET_M})
         return out.to(self.device), report
 
     @staticmethod
-    def _walked_legs(init_x0: torch.Tensor | None, report: list[dict[str, Any]] | None, lengths: list[int]
-                     ) -> tuple[torch.Tensor, torch.Tensor] | None:
-        """``sample(known=…)`` for the samples whose start is a real walk laid onto their pelvis
-        route: the walk's legs and root (``skeleton.LOWER_BODY``) on the sample's real frames
-        (``lengths``, one per sample), but not the root's height, which is the route's (a walk's
-        pelvis is ~0.95 m, the official circle's 0.8 m: pasting the walk's made the guidance pull
-        every keyed frame down alone, a 5 cm zig-zag); None if no start is. A walk borrowed from
-        another kind of motion (the prompt's own clips do not walk the route) would otherwise be
-        turned into a glide by the network following the prompt; a walking prompt's own walk,
-        left to the network, drifts off the route (1.1 m off at 10 m unguided) and the guidance
-        drags the body back over its planted feet. Measured, default against no route legs:
-        skating 0.96 -> 0.45 on the proud-run preset, 0.84 -> 0.48 on benchmarks/bench_sampling.py's
-        1 m/s walk, keys met as well, no foot floating or sinking (benchmarks/control_quality.py
-        ``no_route_legs``); a shuffling walk (backwards, elderly) keeps its real clip's own
-        skating, a little above the network's glide by that measure.
+    def _kept_legs(init_x0: torch.Tensor | None, report: list[dict[str, Any]] | None, lengths: list[int],
+                   settings: dict[str, Any], controlled: list[bool]) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """``sample(known=…)`` for the samples that keep their start's legs and root
+        (``skeleton.LOWER_BODY``) on their real frames (``lengths``, one per sample), but not the
+        root's height; None if none does. Each report entry gets ``legs_kept``.
+
+        A walked route (``route_legs``): a start that is a real walk laid onto the sample's pelvis
+        route keeps it, and the root's height is the route's (a walk's pelvis is ~0.95 m, the
+        official circle's 0.8 m: pasting the walk's made the guidance pull every keyed frame down
+        alone, a 5 cm zig-zag). A walk borrowed from another kind of motion (the prompt's own clips
+        do not walk the route) would otherwise be turned into a glide by the network following the
+        prompt; a walking prompt's own walk, left to the network, drifts off the route (1.1 m off at
+        10 m unguided) and the guidance drags the body back over its planted feet. Measured,
+        default against no route legs: skating 0.96 -> 0.45 on the proud-run preset, 0.84 -> 0.48
+        on benchmarks/bench_sampling.py's 1 m/s walk, keys met as well, no foot floating or sinking
+        (benchmarks/control_quality.py ``no_route_legs``); a shuffling walk (backwards, elderly)
+        keeps its real clip's own skating, a little above the network's glide by that measure.
+
+        Standing legs (``still_legs``): a sample with no control (``controlled`` False) whose
+        start stands in place (report ``stands``: feet within ``STILL_FEET_M``) keeps them too;
+        at low noise the network passes part of its input's noise through (benchmarks/
+        denoise_floor.py), and a standing person's knees and feet came out trembling by
+        millimetres, 7x the real clips' acceleration (1.0 vs 0.14 m/s² on the legs of
+        "someone puts the right arm up"). Measured on the quality report's 9 standing labels x 16
+        samples (`python -m omni quality --labels ... --prompt-seeds 4 [--option still_legs=false]`):
+        probes 86 -> 87 %, median acceleration ratio to real 1.80 -> 1.38; a wave's arms then
+        show their own, weaker than real, motion (wave_both 0.96 -> 0.74).
         """
-        kept = [r["walked"] for r in report]
-        if init_x0 is None or not any(kept):
+        if init_x0 is None or report is None:
+            return None
+        kept = [bool((settings["route_legs"] and r["walked"]) or (settings["still_legs"] and not c and r["stands"]))
+                for r, c in zip(report, controlled)]
+        for r, k in zip(report, kept):
+            r["legs_kept"] = k
+        if not any(kept):
             return None
         where = torch.zeros(init_x0.shape, dtype=torch.bool, device=init_x0.device)
         legs = torch.tensor([f for f in sk.joint_features(sk.LOWER_BODY) if f != sk.ROOT_Y.start],

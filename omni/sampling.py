@@ -42,9 +42,9 @@ OVERRIDES: dict[str, str | None] = {
     "guidance_fill_gaps": "fill_gaps", "guidance_warm_start": "warm_start",
     "guidance_root_height_scale": "root_height_scale",
     "realism": None, "foot_cleanup": None, "init": None, "init_strength": None, "init_fit": None,
-    "route_legs": None,
+    "route_legs": None, "still_legs": None,
 }
-_OWN = ("cfg_scale", "sampler", "eta", "realism", "init", "init_strength", "init_fit", "route_legs")   # SamplingConfig fields
+_OWN = ("cfg_scale", "sampler", "eta", "realism", "init", "init_strength", "init_fit", "route_legs", "still_legs")   # SamplingConfig fields
 
 
 def _number(value: Any, name: str) -> float:
@@ -68,6 +68,10 @@ class SamplingConfig:
     # are inpainted while the network makes the rest of the body for the prompt around them),
     # whether the walk is the prompt's own kind of motion or borrowed from another
     route_legs: bool = True
+    # retrieval / auto: a sample with no control whose start stands in place (its feet travel at
+    # most omni.pipeline.STILL_FEET_M) keeps the start's legs the same way: a standing person's
+    # legs are still, the network's tremble by millimetres
+    still_legs: bool = True
     realism: bool = True                # False: the network sees no hint (spatial guidance still acts)
 
     def __post_init__(self) -> None:
@@ -96,6 +100,10 @@ class SamplingConfig:
             raise ValueError(f"route_legs: must be True or False, got {self.route_legs!r}")
         if self.init == "noise" and not self.route_legs:
             raise ValueError("route_legs: only a retrieval start reads it (init is 'noise')")
+        if not isinstance(self.still_legs, bool):
+            raise ValueError(f"still_legs: must be True or False, got {self.still_legs!r}")
+        if self.init == "noise" and not self.still_legs:
+            raise ValueError("still_legs: only a retrieval start reads it (init is 'noise')")
         if not isinstance(self.realism, bool):
             raise ValueError(f"realism: must be True or False, got {self.realism!r}")
         if self.guidance is not None and not isinstance(self.guidance, RuleGuidance):
@@ -123,6 +131,8 @@ class SamplingConfig:
             own["init_fit"] = True
         if own.get("init") == "noise" and "route_legs" not in own:
             own["route_legs"] = True
+        if own.get("init") == "noise" and "still_legs" not in own:
+            own["still_legs"] = True
         guidance = self.guidance
         if "guidance" in overrides:
             guidance = _guidance(overrides["guidance"])
@@ -137,7 +147,7 @@ class SamplingConfig:
     def to_dict(self) -> dict[str, Any]:
         return {"steps": self.steps, "sampler": self.sampler, "cfg_scale": self.cfg_scale, "eta": self.eta,
                 "init": self.init, "init_strength": self.init_strength, "init_fit": self.init_fit,
-                "route_legs": self.route_legs,
+                "route_legs": self.route_legs, "still_legs": self.still_legs,
                 "realism": self.realism,
                 "guidance": None if self.guidance is None else self.guidance.to_dict()}
 

@@ -187,6 +187,29 @@ def sweep_section(d: dict) -> list[str]:
     return out + [""]
 
 
+def still_legs_section(d: dict) -> list[str]:
+    out = ["## Standing prompts: the start's still legs or the network's", "",
+           f"`.venv/bin/python benchmarks/still_legs.py --checkpoint omni/weights/default --seeds {d['seeds']} "
+           "--out docs/results/still_legs.json` — the labels whose real clips stand in place, "
+           f"{d['prompts_per_label']} user prompts × {d['seeds']} seeds each, no control, preset `{d['preset']}`; "
+           "`still_legs` off → on (the default). *accel ratio*: the whole body's mean joint acceleration over "
+           "the real clips' (1 = real); *legs*: the knees', ankles' and feet's (m/s²); *feet creep*: how far "
+           "a foot joint gets from where it starts (m).", "",
+           *_header("label", "probes passed", "accel ratio", "legs m/s² (real)", "feet creep m (real)")]
+    for lab, r in d["labels"].items():
+        a, b, real = r["network_legs"], r["still_legs"], r["real"]
+        out.append(f"| {lab} | {_f(a['probe_pass'], 2)} → {_f(b['probe_pass'], 2)} | {_f(a['accel_ratio'], 2)} → "
+                   f"{_f(b['accel_ratio'], 2)} | {_f(a['legs_accel_m_s2'], 2)} → {_f(b['legs_accel_m_s2'], 2)} "
+                   f"({_f(real['legs_accel_m_s2'], 2)}) | {_f(a['feet_creep_m'], 3)} → {_f(b['feet_creep_m'], 3)} "
+                   f"({_f(real['feet_creep_m'], 3)}) |")
+    a, b, real = d["mean"]["network_legs"], d["mean"]["still_legs"], d["mean"]["real"]
+    out.append(f"| **mean** | {_f(a['probe_pass'], 2)} → {_f(b['probe_pass'], 2)} | {_f(a['accel_ratio'], 2)} → "
+               f"{_f(b['accel_ratio'], 2)} | {_f(a['legs_accel_m_s2'], 2)} → {_f(b['legs_accel_m_s2'], 2)} "
+               f"({_f(real['legs_accel_m_s2'], 2)}) | {_f(a['feet_creep_m'], 3)} → {_f(b['feet_creep_m'], 3)} "
+               f"({_f(real['feet_creep_m'], 3)}) |")
+    return out + [""]
+
+
 def load_section(d: dict) -> list[str]:
     out = ["## Many users at once", "", f"`{d['command']}` (machine load average before: "
            f"{d.get('load_average_before')}). Lost must be 0; every completed job's GLB is validated.", "",
@@ -293,7 +316,8 @@ def main() -> None:
     missing = []
     for name, fn in (("bench_sampling.json", speed_section), ("control_quality.json", control_section),
                      ("retrieval.json", retrieval_section), ("training_curve.json", curve_section),
-                     ("denoise_floor.json", floor_section), ("sampler_sweep.json", sweep_section),
+                     ("denoise_floor.json", floor_section), ("still_legs.json", still_legs_section),
+                     ("sampler_sweep.json", sweep_section),
                      ("benchmarks/results/load.json", load_section),
                      ("benchmarks/results/fuzz_control.json", fuzz_section),
                      ("benchmarks/results/fuzz_uploads.json", fuzz_uploads_section),

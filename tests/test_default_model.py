@@ -128,3 +128,29 @@ def test_a_running_prompt_runs_its_route_on_real_legs(pipe):
     assert ran.metrics[0]["foot_skating_ratio"] < 0.6 < slid.metrics[0]["foot_skating_ratio"]
     assert contact_alternations_per_s(ran.joints[0]) > contact_alternations_per_s(slid.joints[0]) + 0.5
     assert ran.metrics[0]["mean_error_m"] < 0.01, ran.metrics[0]
+
+
+def test_a_standing_prompt_keeps_its_start_s_still_legs(pipe):
+    """No control and a start that stands in place: the start's legs and root are kept (as a
+    walked route keeps its walk), so the knees and feet are as still as a real standing person's
+    instead of trembling by millimetres and the feet no longer creep; a control, or a start that
+    travels (a jump), leaves the legs to the network."""
+    def legs_accel(joints):   # m/s², knees, ankles and feet
+        legs = joints[:, [4, 5, 7, 8, 10, 11]]
+        return float(np.linalg.norm(legs[2:] - 2 * legs[1:-1] + legs[:-2], axis=-1).mean() * 20 ** 2)
+
+    prompt = "someone puts the right arm up"
+    still = pipe.generate(prompt, length=120, seed=0, preset="default")
+    free = pipe.generate(prompt, length=120, seed=0, preset="default", still_legs=False)
+    used = still.settings["retrieved"][0]
+    assert used["stands"] and used["legs_kept"] and not free.settings["retrieved"][0]["legs_kept"]
+    assert still.settings["still_legs"] and not free.settings["still_legs"]
+    assert legs_accel(still.joints[0]) < 0.5 * legs_accel(free.joints[0]), (legs_accel(still.joints[0]),
+                                                                           legs_accel(free.joints[0]))
+    feet = still.joints[0][:, [7, 8, 10, 11]]
+    assert np.linalg.norm(feet - feet[:1], axis=-1).max() < 0.15     # planted, as the start's
+    jump = pipe.generate("a person jumps in place", length=120, seed=0, preset="default")
+    assert not jump.settings["retrieved"][0]["stands"] and not jump.settings["retrieved"][0]["legs_kept"]
+    keyed = pipe.generate(prompt, length=120, seed=0, preset="default",
+                          control={"length": 120, "joints": {"right_wrist": [[60, -0.2, 1.7, 0.2]]}})
+    assert not keyed.settings["retrieved"][0]["legs_kept"]

@@ -158,3 +158,18 @@ def test_cli_option_parsing_and_errors(tmp_path):
     with pytest.raises(SystemExit):
         main(["quality", "--data", str(tmp_path), "--option", "no-equals-sign"])
     assert set(CONTROL_SETTINGS) >= {"sparse_1", "dense_100", "inbetween"}
+
+
+def test_pass_interval_is_wilsons_and_the_report_prints_it():
+    """The per-label pass rate is read against its 90 % Wilson interval (scipy's, as reference)."""
+    from scipy.stats import binomtest
+
+    from omni.eval.quality_markdown import pass_interval
+
+    for k, n in ((5, 8), (8, 8), (0, 4), (14, 16), (1, 1)):
+        ref = binomtest(k, n).proportion_ci(confidence_level=0.90, method="wilson")
+        lo, hi = pass_interval(k / n, n)
+        assert (lo, hi) == pytest.approx((ref.low, ref.high), abs=2e-4), (k, n)
+    assert pass_interval(0.5, 0) == (0.0, 1.0)
+    lo, hi = pass_interval(0.625, 8)
+    assert 0.34 < lo < 0.35 and 0.83 < hi < 0.84     # 5 of 8: anything from a third to 84 %

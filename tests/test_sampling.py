@@ -62,6 +62,8 @@ def test_a_config_refuses_what_its_rule_ignores() -> None:
         ({"cfg_scale": float("inf")}, "cfg_scale"),
         ({"sampler": "euler"}, "sampler"),
         ({"warp": 1}, "warp: unknown option"),
+        ({"init": "noise", "still_legs": False}, "still_legs: only a retrieval start reads it"),
+        ({"still_legs": 1}, "still_legs: must be True or False"),
     ]:
         with pytest.raises(ValueError, match=message):
             default.with_overrides(**overrides)

@@ -132,6 +132,8 @@ def metrics_markdown(rec: dict[str, Any]) -> str:
     for i, used in enumerate(settings.get("retrieved") or [] if settings.get("init") == "retrieval" else []):
         kind = f"{_md(str(used['kind']))}, " if used.get("kind") else ""
         how = "laid onto the route" if used.get("walked") else ("mirrored" if used.get("mirrored") else "as recorded")
+        if used.get("legs_kept") and not used.get("walked"):
+            how += ", its standing legs kept"
         lines.append(f"\nVariation {i + 1} started from a real clip ({kind}{how}): “{_md(str(used.get('caption', '')))}”, "
                      f"noised to {100 * float(settings.get('init_strength', 0)):.0f} % of the steps and made new by the model.")
     metrics = rec["metrics"]

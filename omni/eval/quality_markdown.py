@@ -34,6 +34,22 @@ def _pct(v: float | None) -> str:
     return "–" if v is None else f"{100 * v:.0f} %"
 
 
+def pass_interval(rate: float, n: int, z: float = 1.645) -> tuple[float, float]:
+    """The 90 % Wilson interval of a pass rate measured on ``n`` samples: at 8 samples a label's
+    62 % is anything from 31 to 86 %, so a per-label target is read against it, not the point."""
+    if n <= 0:
+        return 0.0, 1.0
+    k = rate * n
+    centre = (k + z * z / 2) / (n + z * z)
+    half = z * (k * (n - k) / n + z * z / 4) ** 0.5 / (n + z * z)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def _samples_and_interval(rate: float, n: int) -> str:
+    lo, hi = pass_interval(rate, n)
+    return f"{n}; 90 %: {100 * lo:.0f}–{100 * hi:.0f} %"
+
+
 def _table(headers: list[str], rows: list[list[str]]) -> list[str]:
     return ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)] + ["| " + " | ".join(r) + " |"
                                                                                for r in rows]
@@ -73,7 +89,9 @@ def to_markdown(result: dict[str, Any], png: str | None = "quality.png") -> str:
     lines += ["## Summary", ""]
     rows = [["prompt probes passed (all user-prompt samples)", _pct(s["prompt_pass_rate"]),
              f"real clips: {_pct(s['real_pass_rate_label_mean'])} (label mean)"],
-            ["worst label", f"{worst[1]}: {_pct(worst[0])}" if worst else "–", ""],
+            ["worst label", f"{worst[1]}: {_pct(worst[0])}" if worst else "–",
+             f"{_samples_and_interval(worst[0], result['probes'][worst[1]]['num_generated'])}"
+             if worst and worst[1] in result["probes"] else ""],
             *([[f"prompt probes passed at the studio's default length ({s['default_length_frames']} frames)",
                 _pct(s["prompt_pass_rate_default_length"]), "every label at that length"]]
               if s.get("prompt_pass_rate_default_length") is not None else []),
@@ -103,14 +121,15 @@ def to_markdown(result: dict[str, Any], png: str | None = "quality.png") -> str:
               "real clips. *Real* is the probe's pass rate on the label's real clips (its calibration, "
               "≥ 90 % by design); *noise / jitter / frozen* are its pass rates on decoded feature noise, a "
               "standing pose with 5 cm jitter and the real clips frozen on their first / middle frame (0 % by "
-              "design).", ""]
+              "design). *Generated*: the pass rate, the number of samples and its 90 % Wilson interval.", ""]
     rows = []
     for lab, p in result["probes"].items():
         adv = p["adversary_pass_rate"] or {}
         fails = "; ".join(f"{c} ({n})" for c, n in p["most_failed"]) or "–"
         rows.append([lab, p["summary"], f"{_pct(p['real_pass_rate'])} ({p['num_real']} {p['real_split'] or ''})",
                      "/".join(_pct(adv.get(k)) for k in ("noise", "jitter", "frozen_start", "frozen_middle")),
-                     f"**{_pct(p['generated_pass_rate'])}** ({p['num_generated']})",
+                     f"**{_pct(p['generated_pass_rate'])}** "
+                     f"({_samples_and_interval(p['generated_pass_rate'], p['num_generated'])})",
                      _pct(p.get("default_length_pass_rate")), fails])
     lines += _table(["label", "probe", "real", "noise/jitter/frozen", "generated", "at default length",
                      "most failed criteria"], rows)
