@@ -575,14 +575,14 @@ class OmniControlPipeline:
         keeps its real clip's own skating, a little above the network's glide by that measure.
 
         Standing legs (``still_legs``): a sample with no control (``controlled`` False) whose
-        start stands in place (report ``stands``: feet within ``STILL_FEET_M``) keeps them too;
-        at low noise the network passes part of its input's noise through (benchmarks/
-        denoise_floor.py), and a standing person's knees and feet came out trembling by
-        millimetres, 7x the real clips' acceleration (1.0 vs 0.14 m/s² on the legs of
-        "someone puts the right arm up"). Measured on the quality report's 9 standing labels x 16
-        samples (`python -m omni quality --labels ... --prompt-seeds 4 [--option still_legs=false]`):
-        probes 86 -> 87 %, median acceleration ratio to real 1.80 -> 1.38; a wave's arms then
-        show their own, weaker than real, motion (wave_both 0.96 -> 0.74).
+        start stands in place (report ``stands``: feet within ``STILL_FEET_M``) keeps them too.
+        At low noise the network passes part of its input's noise through (benchmarks/
+        denoise_floor.py): a standing person's knees and feet came out trembling by millimetres
+        and creeping over the floor. Measured side by side (benchmarks/still_legs.py, the 9
+        standing labels x 4 user prompts x 2 seeds): the legs' acceleration 1.23 -> 0.24 m/s² (real
+        0.15), the feet's creep 13.7 -> 1.1 cm (real 0.8), the probes as passed (81 %); the whole
+        body's acceleration over real 1.99 -> 1.65, what is left being the network's own arms and
+        torso (a wave's arms, weaker than real, then show: wave_both 1.00 -> 0.78).
         """
         if init_x0 is None or report is None:
             return None

@@ -35,8 +35,8 @@ def _pct(v: float | None) -> str:
 
 
 def pass_interval(rate: float, n: int, z: float = 1.645) -> tuple[float, float]:
-    """The 90 % Wilson interval of a pass rate measured on ``n`` samples: at 8 samples a label's
-    62 % is anything from 31 to 86 %, so a per-label target is read against it, not the point."""
+    """The 90 % Wilson interval of a pass rate measured on ``n`` samples: a label's 62 % on 8
+    samples (5 of 8) is anything from 35 to 84 %, so a per-label target is read against it."""
     if n <= 0:
         return 0.0, 1.0
     k = rate * n
