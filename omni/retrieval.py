@@ -21,6 +21,8 @@ caption naming a style (``caption_styles``: "timidly", "like an old person"; mos
 have one) that the prompt does not name (``named_styles``) loses ``STYLE_PENALTY``: an unstyled
 "someone is waving both hands in greeting" started from a timid wave below the shoulders that
 the model made into no wave at all (measured: probes 0.898 -> 0.920 on the A/B, FID 0.222 -> 0.212).
+Not where a kind has no unstyled caption (every bow in the bank is a styled take): there the
+penalty only handed the prompt to another kind's plain clip.
 
 Compact by construction: joints, not features (66 numbers a frame instead of 263; features are
 rebuilt by :func:`omni.motion.representation.joints_to_features` for the one clip in use), the
@@ -254,6 +256,15 @@ class RetrievalBank:
         self.style_names = sorted(set().union(*named))
         self.caption_styles = np.array([[st in n for st in self.style_names] for n in named], dtype=bool
                                        ).reshape(len(captions), len(self.style_names))
+        # (captions,) the styled captions STYLE_PENALTY may apply to: not those of a kind whose every
+        # caption names a style (the bank's bows: its plain bow is a test take), where it only
+        # handed an unstyled prompt to another kind ("someone bends at the waist to greet a
+        # guest" started from a plain raise of both hands)
+        styled = self.caption_styles.any(1)
+        self.style_penalised = styled.copy()
+        if self.caption_kind is not None:
+            plain_kinds = np.unique(self.caption_kind[~styled])
+            self.style_penalised &= (self.caption_kind < 0) | np.isin(self.caption_kind, plain_kinds)
 
     # ------------------------------------------------------------------ build / io
     @classmethod
@@ -425,7 +436,7 @@ class RetrievalBank:
             scores = scores - SIDE_PENALTY * (self.caption_side == swap_sides(side))
         if prompt:
             asked = np.isin(self.style_names, list(named_styles(prompt)))
-            unasked = self.caption_styles.any(1) & ~self.caption_styles[:, asked].any(1)
+            unasked = self.style_penalised & ~self.caption_styles[:, asked].any(1)
             scores = scores - STYLE_PENALTY * unasked
         return scores
 

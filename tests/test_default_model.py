@@ -154,3 +154,12 @@ def test_a_standing_prompt_keeps_its_start_s_still_legs(pipe):
     keyed = pipe.generate(prompt, length=120, seed=0, preset="default",
                           control={"length": 120, "joints": {"right_wrist": [[60, -0.2, 1.7, 0.2]]}})
     assert not keyed.settings["retrieved"][0]["legs_kept"]
+
+
+def test_a_styled_kind_is_not_handed_to_another_kind(pipe):
+    """Every bow in the shipped bank is a styled take (its plain bow is a test take): an unstyled
+    bow prompt still starts from a bow, not from the best plain clip of another kind (it started
+    from a plain raise of both hands while the style penalty applied to every styled caption)."""
+    for prompt in ("someone bends at the waist to greet a guest", "a person bows down in respect"):
+        _, report = pipe.retrieval_init(prompt, 120, 1, 0, 120)
+        assert report[0]["kind"] == "bow", (prompt, report[0])

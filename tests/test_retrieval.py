@@ -134,7 +134,8 @@ def test_caption_styles_reads_the_phrases_captions_are_written_with():
 
 def test_a_caption_of_a_style_not_asked_for_ranks_lower(pipe_and_bank):
     """A prompt naming no style takes STYLE_PENALTY off every caption naming a style other than
-    normal and nothing off the rest; a prompt naming a style spares that style's captions."""
+    normal, of a kind that has unstyled captions too, and nothing off the rest; a prompt naming a
+    style spares that style's captions."""
     from omni.data.captions import caption_styles, named_styles
     from omni.retrieval import STYLE_PENALTY
 
@@ -142,9 +143,13 @@ def test_a_caption_of_a_style_not_asked_for_ranks_lower(pipe_and_bank):
     styles = [caption_styles(c) - {"normal"} for c in bank.captions]
     styled = np.array([bool(s) for s in styles])
     assert styled.any() and not styled.all(), "the tiny dataset has styled and unstyled captions"
+    kinds = bank.caption_kind
+    has_plain = np.array([bool((~styled & (kinds == k)).any()) for k in kinds])
+    penalised = styled & has_plain
+    assert np.array_equal(bank.style_penalised, penalised)
     q = pipe.text_encoder.encode(["a person walks"])[0]
     drop = bank.caption_scores(q) - bank.caption_scores(q, "a person walks")
-    assert np.allclose(drop[styled], STYLE_PENALTY) and np.allclose(drop[~styled], 0.0)
+    assert np.allclose(drop[penalised], STYLE_PENALTY) and np.allclose(drop[~penalised], 0.0)
     style = sorted(next(s for s in styles if s))[0]
     word = next(w for w in ("sadly", "tiredly", "happily", "angrily", "proudly", "timidly", "like a child",
                             "like a giant", "energetically", "in a feminine way", "like an old person",
@@ -152,7 +157,8 @@ def test_a_caption_of_a_style_not_asked_for_ranks_lower(pipe_and_bank):
                 if style in named_styles(w))
     drop = bank.caption_scores(q) - bank.caption_scores(q, f"a person walks {word}")
     spared = np.array([bool(s & named_styles(word)) for s in styles])
-    assert spared.any() and np.allclose(drop[spared], 0.0) and np.allclose(drop[styled & ~spared], STYLE_PENALTY)
+    assert spared.any() and np.allclose(drop[spared | ~penalised], 0.0)
+    assert np.allclose(drop[penalised & ~spared], STYLE_PENALTY)
 
 
 def test_a_caption_of_the_other_side_is_ruled_out(pipe_and_bank):
