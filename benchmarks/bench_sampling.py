@@ -6,10 +6,11 @@
     .venv/bin/python benchmarks/bench_sampling.py --rules            # + update-rule table (tiny, 50 steps)
 
 Same weights, same control (5 pelvis + 3 right-wrist keyframes of a walk forward), seed 0,
-one run each. The paper preset (1000 DDPM steps, 2 CFG passes + 10 guidance iterations per
-step, 500 on the last 10) is run fully unless ``--paper-steps N`` is given: then the first N
-steps are timed, one late step (CFG forward + 500 iterations) is timed separately, and the total
-is *extrapolated* as ``(1000 − 10)·early + 10·late``; its error is then not measured.
+the median of ``--repeats`` runs each (3). The paper preset (1000 DDPM steps, 2 CFG passes +
+10 guidance iterations per step, 500 on the last 10) is run fully unless ``--paper-steps N`` is
+given: then the first N steps are timed, one late step (CFG forward + 500 iterations) is timed
+separately, and the total is *extrapolated* as ``(1000 − 10)·early + 10·late``; its error is
+then not measured.
 """
 from __future__ import annotations
 
@@ -122,8 +123,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
     ap.add_argument("--rules", action="store_true", help="also print the update-rule comparison table")
     ap.add_argument("--device", default=None)
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="runs per preset; the median is reported (one run varied 1.7-2.6 s on an idle machine)")
     ap.add_argument("--out", type=Path, default=None, help="also write the measured rows as JSON")
     args = ap.parse_args(argv)
+    if args.repeats < 1:
+        raise SystemExit("--repeats: must be at least 1")
     if args.threads:
         torch.set_num_threads(args.threads)
     pipe = (OmniControlPipeline.from_pretrained(args.checkpoint, device=args.device) if args.checkpoint
@@ -132,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     control = walk_control()
     pipe.generate(TEXT, control=control, steps=2)  # warm-up (text encoder, allocator)
     rows = [f"Weights: {weights}; device {pipe.device}; torch threads {torch.get_num_threads()}; "
-            f"control: 5 pelvis + 3 right-wrist keyframes, 196 frames; seed 0; one run each.", "",
+            f"control: 5 pelvis + 3 right-wrist keyframes, 196 frames; seed 0; median of {args.repeats} runs each.", "",
             "| preset | sampler / steps | guidance | s / sample | mean keyframe err (m) | max err (m) | guidance iterations |",
             "|---|---|---|---|---|---|---|"]
     measured: list[dict] = []
@@ -147,7 +152,9 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(f"| paper | {desc} | {guide} | **{est:.0f} (extrapolated** from {part['steps_done']} steps "
                         f"at {early:.3f} s + late step {late:.1f} s) | not measured | – | – |")
         else:
-            r = run_preset(pipe, preset, control)
+            runs = [run_preset(pipe, preset, control) for _ in range(args.repeats)]
+            r = {**runs[0], "seconds": float(np.median([x["seconds"] for x in runs])),
+                 "seconds_runs": [x["seconds"] for x in runs]}   # same seed: the same motion each run
             measured.append({"preset": preset, "sampler": desc, "guidance": guide, **r})
             rows.append(f"| {preset} | {desc} | {guide} | {r['seconds']:.2f} | {r['mean_error_m']:.4f} | "
                         f"{r['max_error_m']:.4f} | {r['iterations']} |")
@@ -159,6 +166,7 @@ def main(argv: list[str] | None = None) -> int:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps({"weights": weights, "threads": torch.get_num_threads(),
                                         "control": "5 pelvis + 3 right-wrist keyframes, 196 frames, seed 0",
+                                        "repeats": args.repeats,
                                         "rows": measured}, indent=1, default=float) + "\n")
     if args.rules:
         print()

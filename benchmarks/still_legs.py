@@ -100,7 +100,8 @@ def main(argv: list[str] | None = None) -> int:
     total = {name: {k: float(np.mean([r[name][k] for r in rows.values()]))
                     for k in ("probe_pass", "accel_ratio", "legs_accel_m_s2", "feet_creep_m")}
              for name in ("still_legs", "network_legs")}
-    total["real"] = {k: float(np.mean([r["real"][k] for r in rows.values()])) for k in ("legs_accel_m_s2", "feet_creep_m")}
+    total["real"] = {k: float(np.mean([r["real"][k] for r in rows.values()]))
+                     for k in ("legs_accel_m_s2", "feet_creep_m")}
     out = {"checkpoint": args.checkpoint, "preset": args.preset, "seeds": args.seeds,
            "prompts_per_label": len(next(iter(USER_PROMPTS.values()))), "labels": rows, "mean": total,
            "seconds": round(time.perf_counter() - t0, 1)}

@@ -579,9 +579,9 @@ class OmniControlPipeline:
         At low noise the network passes part of its input's noise through (benchmarks/
         denoise_floor.py): a standing person's knees and feet came out trembling by millimetres
         and creeping over the floor. Measured side by side (benchmarks/still_legs.py, the 9
-        standing labels x 4 user prompts x 2 seeds): the legs' acceleration 1.23 -> 0.24 m/s² (real
-        0.15), the feet's creep 13.7 -> 1.1 cm (real 0.8), the probes as passed (81 %); the whole
-        body's acceleration over real 1.99 -> 1.65, what is left being the network's own arms and
+        standing labels x 4 user prompts x 2 seeds): the legs' acceleration 1.24 -> 0.27 m/s² (real
+        0.15), the feet's creep 13.9 -> 1.2 cm (real 0.8), the probes as passed (83 %); the whole
+        body's acceleration over real 2.03 -> 1.70, what is left being the network's own arms and
         torso (a wave's arms, weaker than real, then show: wave_both 1.00 -> 0.78).
         """
         if init_x0 is None or report is None:

@@ -44,7 +44,8 @@ OVERRIDES: dict[str, str | None] = {
     "realism": None, "foot_cleanup": None, "init": None, "init_strength": None, "init_fit": None,
     "route_legs": None, "still_legs": None,
 }
-_OWN = ("cfg_scale", "sampler", "eta", "realism", "init", "init_strength", "init_fit", "route_legs", "still_legs")   # SamplingConfig fields
+_OWN = ("cfg_scale", "sampler", "eta", "realism", "init", "init_strength", "init_fit", "route_legs",
+        "still_legs")   # SamplingConfig fields
 
 
 def _number(value: Any, name: str) -> float:

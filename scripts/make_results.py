@@ -42,7 +42,8 @@ def speed_section(d: dict) -> list[str]:
     out = ["## Speed and keyframe accuracy per preset", "",
            f"`.venv/bin/python benchmarks/bench_sampling.py --checkpoint omni/weights/default --threads {d['threads']} "
            f"--presets {','.join(r['preset'] for r in d['rows'])} --out docs/results/bench_sampling.json` ({d['control']}; "
-           f"{d['threads']} torch threads; weights `{d['weights']}`).", "",
+           f"{d['threads']} torch threads; weights `{d['weights']}`; the median of {d.get('repeats', 1)} runs, "
+           "measured on an otherwise idle machine).", "",
            *_header("preset", "sampler", "guidance", "start", "s / sample", "mean keyframe err (m)", "max err (m)",
                     "keyframes that spike", "bone CV", "guidance iterations")]
     for r in d["rows"]:
