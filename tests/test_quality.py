@@ -160,7 +160,7 @@ def test_cli_option_parsing_and_errors(tmp_path):
     assert set(CONTROL_SETTINGS) >= {"sparse_1", "dense_100", "inbetween"}
 
 
-def test_pass_interval_is_wilsons_and_the_report_prints_it():
+def test_pass_interval_is_wilsons():
     """The per-label pass rate is read against its 90 % Wilson interval (scipy's, as reference)."""
     from scipy.stats import binomtest
 
