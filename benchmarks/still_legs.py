@@ -26,30 +26,23 @@ from omni.eval.probes import run_probe  # noqa: E402
 from omni.eval.prompts import USER_PROMPTS  # noqa: E402
 from omni.eval.quality import load_clips, load_joints, reference_clips  # noqa: E402
 from omni.eval.realism import realism_metrics  # noqa: E402
+from omni.eval.smoothness import feet_travel, second_difference  # noqa: E402
 from omni.motion import skeleton as sk  # noqa: E402
 
 LABELS = ("wave_left", "wave_right", "wave_both", "raise_left", "raise_right", "raise_both", "bow", "bye", "byebye")
-LEGS = tuple(sk.JOINT_INDEX[n] for n in ("left_knee", "right_knee", "left_ankle", "right_ankle", "left_foot",
-                                         "right_foot"))
-FEET = (*sk.FOOT_LEFT, *sk.FOOT_RIGHT)
+LEGS = [sk.JOINT_INDEX[n] for n in ("left_knee", "right_knee", "left_ankle", "right_ankle", "left_foot",
+                                    "right_foot")]
 
 
 def legs_accel(joints: np.ndarray) -> float:
     """Mean acceleration (m/s²) of the knees, ankles and feet of ``joints (T, 22, 3)``."""
-    legs = joints[:, LEGS]
-    return float(np.linalg.norm(legs[2:] - 2 * legs[1:-1] + legs[:-2], axis=-1).mean() * sk.FPS ** 2)
-
-
-def feet_creep(joints: np.ndarray) -> float:
-    """The largest distance (m) of a foot joint from its first frame's position."""
-    feet = joints[:, FEET]
-    return float(np.linalg.norm(feet - feet[:1], axis=-1).max())
+    return float(second_difference(joints)[0, 1:-1][:, LEGS].mean() * sk.FPS ** 2)
 
 
 def measure(motions: list[np.ndarray]) -> dict[str, float]:
     return {"accel_m_s2": float(np.mean([realism_metrics(j)["accel_m_s2"] for j in motions])),
             "legs_accel_m_s2": float(np.mean([legs_accel(j) for j in motions])),
-            "feet_creep_m": float(np.mean([feet_creep(j) for j in motions]))}
+            "feet_creep_m": float(np.mean([feet_travel(j)[0] for j in motions]))}
 
 
 def main(argv: list[str] | None = None) -> int:

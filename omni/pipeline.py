@@ -533,6 +533,7 @@ class OmniControlPipeline:
         ``(length, 22, 3)``; a pelvis route starts from a real walk laid onto it) — and what
         was used (clip id, mirrored, caption, score, fit, window). Sample ``i`` draws from
         ``seed + i`` (as :func:`sample_generators`)."""
+        from omni.eval.smoothness import feet_travel
         from omni.motion.representation import joints_to_features
 
         bank = self.retrieval_bank
@@ -546,13 +547,11 @@ class OmniControlPipeline:
             window, how = bank.window(pick, length, rng)
             feats = joints_to_features(window)  # (length, 263), re-origined and facing +z
             out[i, :length] = torch.as_tensor(self.feature_norm.normalize(feats), dtype=torch.float32)
-            feet = window[:, (*sk.FOOT_LEFT, *sk.FOOT_RIGHT)]
-            travel = float(np.linalg.norm(feet - feet[:1], axis=-1).max())
             report.append({"clip": bank.clip_ids[pick.clip], "mirrored": pick.mirror, "caption": pick.caption,
                            "kind": bank.kind_of(pick.clip, pick.mirror), "score": round(pick.score, 4),
                            **pick.fit, "window": how,
                            "walked": pick.path is not None, "borrowed": pick.borrowed,
-                           "stands": travel <= STILL_FEET_M})
+                           "stands": bool(feet_travel(window)[0] <= STILL_FEET_M)})
         return out.to(self.device), report
 
     @staticmethod

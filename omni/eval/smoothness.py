@@ -78,6 +78,12 @@ def mean_acceleration(joints, fps: int = sk.FPS) -> np.ndarray:
     return d2[:, 1:-1].mean((1, 2)) * fps ** 2
 
 
+def feet_travel(joints) -> np.ndarray:
+    """``[N]`` metres: the farthest any foot joint (ankles, toes) gets from its first frame's place."""
+    feet = _joints(joints)[:, :, (*sk.FOOT_LEFT, *sk.FOOT_RIGHT)]
+    return np.linalg.norm(feet - feet[:, :1], axis=-1).max((1, 2))
+
+
 def mean_jerk(joints, fps: int = sk.FPS) -> np.ndarray:
     """``[N]`` m/s³: the mean norm of the third difference over joints and frames, times fps³."""
     j = _joints(joints)
