@@ -16,7 +16,9 @@ and similarity alone started the wrong side or direction for about half of the s
 user prompts (measured: benchmarks/retrieval.py, ``kind_accuracy``). The words themselves
 settle the side: a caption that names the other side than the prompt (``named_side``: "left"
 without "right" or the reverse) loses ``SIDE_PENALTY``, since the embedding and the
-classifier still started "angling off to his left" from a right-veering walk. And the style: a
+classifier still started "angling off to his left" from a right-veering walk; likewise the
+number of hands (``named_hands``: "with one hand" / "both arms"), which started "a woman waves
+bye-bye with one hand" from a two-handed goodbye. And the style: a
 caption naming a style (``caption_styles``: "timidly", "like an old person"; most Bandai takes
 have one) that the prompt does not name (``named_styles``) loses ``STYLE_PENALTY``: an unstyled
 "someone is waving both hands in greeting" started from a timid wave below the shoulders that
@@ -41,7 +43,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
-from omni.data.captions import caption_styles, named_side, named_styles, swap_sides
+from omni.data.captions import caption_styles, named_hands, named_side, named_styles, swap_sides
 from omni.meta_json import read_meta_json
 from omni.motion import skeleton as sk
 from omni.motion.representation import facing_yaw, mirror_joints, rotate_yaw
@@ -57,6 +59,7 @@ KIND_WEIGHT = 0.25        # a prompt surely asking for a clip's kind of motion a
 KIND_TEMPERATURE = 10.0   # the kind classifier's logits are this times a projection of the unit embedding
 KIND_WEIGHT_DECAY = 1e-3  # its L2 penalty (0.9-0.91 of the user prompts' kinds right over 1e-4 .. 1e-2)
 SIDE_PENALTY = 1.0        # a caption naming the other side than the prompt loses this much relevance (rules it out)
+HANDS_PENALTY = 1.0       # a caption naming one hand where the prompt names both, or the reverse, likewise
 STYLE_PENALTY = 0.1       # a caption naming a style (manner) the prompt does not ask for loses this much
 
 
@@ -250,6 +253,8 @@ class RetrievalBank:
                              if self.kinds is not None else None)
         # (captions,) the one side each caption names: "left" / "right" / "" (none or both)
         self.caption_side = np.array([named_side(c) or "" for c in captions])
+        # (captions,) how many hands each caption names: "one" / "both" / "" (neither)
+        self.caption_hands = np.array([named_hands(c) or "" for c in captions])
         # (captions, styles) which styles each caption names, "normal" left out (a normal walk is
         # what an unstyled prompt asks for)
         named = [caption_styles(c) - {"normal"} for c in captions]
@@ -424,8 +429,9 @@ class RetrievalBank:
         """``(captions,)`` each caption's relevance to a prompt (pooled embedding ``[D]``; its
         words ``prompt``, when given): its cosine similarity plus ``KIND_WEIGHT`` × the
         probability that the prompt asks for its clip's kind, minus ``SIDE_PENALTY`` if it names
-        the other side than the prompt and ``STYLE_PENALTY`` if it names a style the prompt does
-        not (see the module docstring)."""
+        the other side than the prompt, ``HANDS_PENALTY`` if it names one hand where the prompt
+        names both or the reverse, and ``STYLE_PENALTY`` if it names a style the prompt does not
+        (see the module docstring)."""
         scores = (self.caption_emb @ self._unit_query(text_emb)).numpy().astype(np.float64)
         probs = self.kind_probs(text_emb)
         if probs is not None:
@@ -434,6 +440,9 @@ class RetrievalBank:
         side = named_side(prompt) if prompt else None
         if side is not None:
             scores = scores - SIDE_PENALTY * (self.caption_side == swap_sides(side))
+        hands = named_hands(prompt) if prompt else None
+        if hands is not None:
+            scores = scores - HANDS_PENALTY * (self.caption_hands == ("one" if hands == "both" else "both"))
         if prompt:
             asked = np.isin(self.style_names, list(named_styles(prompt)))
             unasked = self.style_penalised & ~self.caption_styles[:, asked].any(1)

@@ -110,7 +110,18 @@ def test_quality_report_schema_on_a_tiny_run(probe_data, tiny_evaluator, tmp_pat
     assert set(data["generation_settings"]) == {"text", "control"}
     assert data["generation_settings"]["control"]["steps"] == 2 and data["generation_settings"]["control"]["guidance"]
     assert "seed" not in data["generation_settings"]["text"]
+    # the every-style reference: every clip of the label, all splits
+    from omni.eval.quality import load_clips, load_joints
+    from omni.eval.smoothness import mean_acceleration
+
+    walks = [c for c in load_clips(probe_data) if c.label == "walk"]
+    every = data["realism"]["walk"]["real_every_style"]
+    assert every["num_clips"] == len(walks) and every["accel_m_s2"] == pytest.approx(
+        np.mean([mean_acceleration(load_joints(probe_data, c.clip_id))[0] for c in walks]))
+    assert data["realism"]["kick"]["real_every_style"] is None
     summary = data["summary"]
+    assert summary["labels_compared_every_style"] == sum(v["real_every_style"] is not None
+                                                         for v in data["realism"].values())
     assert {"skating_generated_cleaned", "glide_generated", "glide_generated_cleaned", "glide_real"} <= set(summary)
     assert summary["prompt_pass_rate"] == pytest.approx(np.mean([s["passed"] for s in data["samples"]]))
     # every user prompt once more at the studio's default length (what a user who sets none sees)

@@ -103,6 +103,20 @@ def test_named_side_reads_one_side_only():
         assert named_side(swap_sides(text)) != named_side(text) is not None
 
 
+
+def test_named_hands_reads_one_hand_or_both():
+    from omni.data.captions import named_hands
+
+    for text in ("a woman waves bye-bye with one hand", "waves his right hand", "waves a hand to say goodbye",
+                 "lifts her left arm up", "a one-handed wave"):
+        assert named_hands(text) == "one", text
+    for text in ("someone says goodbye, waving both arms", "raises both of his hands", "a two-handed swing",
+                 "Both hands are up"):
+        assert named_hands(text) == "both", text
+    for text in ("a man waves farewell to a friend", "claps his hands", "holds the handrail",
+                 "raises one hand, then both hands"):
+        assert named_hands(text) is None, text
+
 def test_named_styles_reads_the_manner_words():
     from omni.data.captions import named_styles
 
@@ -168,7 +182,8 @@ def test_a_caption_of_the_other_side_is_ruled_out(pipe_and_bank):
     from omni.retrieval import SIDE_PENALTY
 
     pipe, bank, _, _ = pipe_and_bank
-    lefts = [i for i, side in enumerate(bank.caption_side) if side == "left" and not named_styles(bank.captions[i])]
+    lefts = [i for i, side in enumerate(bank.caption_side)   # no style or hands words: only the side differs
+             if side == "left" and not named_styles(bank.captions[i]) and not bank.caption_hands[i]]
     rights = set(i for i, side in enumerate(bank.caption_side) if side == "right")
     assert lefts and rights, "the tiny dataset has captions of both sides"
     prompt = bank.captions[lefts[0]]
@@ -180,6 +195,23 @@ def test_a_caption_of_the_other_side_is_ruled_out(pipe_and_bank):
     for m in bank.query(q, k=3, prompt=prompt):
         assert bank.caption_side[bank.captions.index(m.caption)] != "right", m.caption
 
+
+
+def test_a_caption_of_the_other_number_of_hands_is_ruled_out(pipe_and_bank):
+    """A prompt naming one hand takes HANDS_PENALTY off every caption naming both (and the
+    reverse), nothing off the rest; its best matches never name the other number."""
+    from omni.retrieval import HANDS_PENALTY
+
+    pipe, bank, _, _ = pipe_and_bank
+    both = bank.caption_hands == "both"
+    one = bank.caption_hands == "one"
+    assert both.any() and one.any(), "the tiny dataset has one- and two-handed captions"
+    for prompt, other in (("a person waves goodbye with one hand", both), ("a person waves both hands", one)):
+        q = pipe.text_encoder.encode([prompt])[0]
+        drop = bank.caption_scores(q, "a person bows") - bank.caption_scores(q, prompt)
+        assert np.allclose(drop[other], HANDS_PENALTY) and np.allclose(drop[~other], 0.0), prompt
+        for m in bank.query(q, k=3, prompt=prompt):
+            assert not other[bank.captions.index(m.caption)], (prompt, m.caption)
 
 def test_bank_refuses_another_model(pipe_and_bank):
     _, _, folder, other_norm = pipe_and_bank

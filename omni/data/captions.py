@@ -60,6 +60,20 @@ def named_side(text: str) -> str | None:
     return sides.pop() if len(sides) == 1 else None
 
 
+
+_BOTH_HANDS = re.compile(r"\b(?:both|two)(?: of (?:his|her|their))? (?:hands|arms)\b|\bboth-handed\b|\btwo-handed\b",
+                         re.IGNORECASE)
+_ONE_HAND = re.compile(r"\b(?:one|a|single|left|right|his|her|their|the) (?:hand|arm)\b(?!s)|\bone-handed\b",
+                       re.IGNORECASE)
+
+
+def named_hands(text: str) -> str | None:
+    """``"both"`` when ``text`` names both hands or arms ("waving both arms", "two-handed"),
+    ``"one"`` when it names a single one ("with one hand", "his right arm", "a hand"), else None
+    (neither, or both kinds of phrase: "raises one hand, then both hands")."""
+    both, one = bool(_BOTH_HANDS.search(text)), bool(_ONE_HAND.search(text))
+    return "both" if both and not one else "one" if one and not both else None
+
 CONTENT_PHRASES: dict[str, dict[str, list[str]]] = {
     "dataset-1": {
         "walk": _WALK,

@@ -415,9 +415,24 @@ def evaluator_metrics(gen: Generator, data: Path, clips: Sequence[Clip], evaluat
             "r_precision_pools": len(items) // R_PRECISION_POOL if len(items) >= R_PRECISION_POOL else 1}
 
 
+def every_style_accel(data: Path, clips: Sequence[Clip], labels: Sequence[str]) -> dict[str, dict[str, float]]:
+    """label -> ``{"accel_m_s2", "num_clips"}``: the mean acceleration of every clip of the label,
+    all splits. Why beside the test split's: a Bandai label's 4 test takes are 2 of its ~15
+    styles (bye: active and happy, 1.7 m/s², its train takes 1.2; byebye: chimpira and feminine,
+    0.6, its train takes 2.1), so an unstyled prompt's motion compared with them alone reads as
+    2.9x too much where it is 0.8x the label's takes."""
+    out: dict[str, dict[str, float]] = {}
+    for lab in labels:
+        acc = [float(smoothness.mean_acceleration(j)[0]) for c in clips if c.label == lab
+               for j in [load_joints(data, c.clip_id)] if len(j) >= 4]
+        if acc:
+            out[lab] = {"accel_m_s2": float(np.mean(acc)), "num_clips": len(acc)}
+    return out
+
+
 # ----------------------------------------------------------------------------- the report
-def _label_tables(cfg: QualityConfig, real: dict[str, dict[str, Any]], records: list[dict[str, Any]]
-                  ) -> tuple[dict[str, Any], dict[str, Any]]:
+def _label_tables(cfg: QualityConfig, real: dict[str, dict[str, Any]], records: list[dict[str, Any]],
+                  every_style: dict[str, dict[str, float]] | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
     probes, realism = {}, {}
     for lab in cfg.labels:
         recs = [r for r in records if r["label"] == lab]
@@ -438,7 +453,8 @@ def _label_tables(cfg: QualityConfig, real: dict[str, dict[str, Any]], records: 
         gen_real = _mean([r["realism"] for r in recs], REALISM_KEYS)
         realism[lab] = {"generated": gen_real, "generated_cleaned": _mean([r["realism_cleaned"] for r in recs],
                                                                           REALISM_KEYS),
-                        "real": ref["realism"] if ref else None, "locomotion": lab in LOCOMOTION_LABELS}
+                        "real": ref["realism"] if ref else None, "locomotion": lab in LOCOMOTION_LABELS,
+                        "real_every_style": (every_style or {}).get(lab)}
     return probes, realism
 
 
@@ -451,6 +467,8 @@ def _summary(probes: dict[str, Any], realism: dict[str, Any], records: list[dict
         g, r = v["generated"], v["real"]
         if r and g.get("accel_m_s2") is not None and r.get("accel_m_s2"):
             ratios.append(g["accel_m_s2"] / r["accel_m_s2"])
+    every = [v["generated"]["accel_m_s2"] / v["real_every_style"]["accel_m_s2"] for v in realism.values()
+             if v.get("real_every_style") and v["generated"].get("accel_m_s2") is not None]
     label_mean = lambda kind, key: _mean([v[kind] for v in realism.values() if v[kind]], [key])[key]  # noqa: E731
     out: dict[str, Any] = {
         "prompt_pass_rate": float(np.mean([r["passed"] for r in records])) if records else None,
@@ -462,6 +480,8 @@ def _summary(probes: dict[str, Any], realism: dict[str, Any], records: list[dict
         "labels_within_1_3x_real_accel": int(sum(1 / 1.3 <= r <= 1.3 for r in ratios)),
         "labels_compared": len(ratios),
         "accel_ratio_median": float(np.median(ratios)) if ratios else None,
+        "labels_within_1_3x_every_style_accel": int(sum(1 / 1.3 <= r <= 1.3 for r in every)),
+        "labels_compared_every_style": len(every),
         "skating_generated": label_mean("generated", "skating"),
         "skating_generated_cleaned": label_mean("generated_cleaned", "skating"),
         "skating_real": label_mean("real", "skating"),
@@ -538,7 +558,7 @@ def run_quality(pipe: Any, data: str | Path, cfg: QualityConfig, evaluator: Any 
         ev = evaluator_metrics(gen, data, clips, evaluator, cfg, bar)
     timings["evaluator_s"] = time.time() - t0
     bar.close()
-    probes, realism = _label_tables(cfg, real, records)
+    probes, realism = _label_tables(cfg, real, records, every_style_accel(data, clips, cfg.labels))
     for lab in cfg.labels:
         recs = [r["passed"] for r in at_default if r["label"] == lab]
         probes[lab]["default_length_pass_rate"] = float(np.mean(recs)) if recs else None

@@ -98,6 +98,10 @@ def to_markdown(result: dict[str, Any], png: str | None = "quality.png") -> str:
             ["labels whose mean acceleration is within 1.3× of real (either way)",
              f"{s['labels_within_1_3x_real_accel']} of {s.get('labels_compared', len(result['realism']))}",
              f"median ratio generated / real {_num(s['accel_ratio_median'])}×"],
+            *([["... within 1.3× of every real clip of the label (all splits and styles)",
+                f"{s['labels_within_1_3x_every_style_accel']} of {s['labels_compared_every_style']}",
+                "a label's test takes are few and of 2 styles (section 2)"]]
+              if s.get("labels_compared_every_style") else []),
             ["foot skating (label mean)", _num(s["skating_generated"]), f"real: {_num(s.get('skating_real'))}"],
             ["foot skating with the studio's foot cleanup", _num(s.get("skating_generated_cleaned")), ""],
             ["frames gliding (body travels, no foot still; label mean)", _num(s.get("glide_generated"), "glide_share"),
@@ -141,7 +145,10 @@ def to_markdown(result: dict[str, Any], png: str | None = "quality.png") -> str:
     # 2. realism
     lines += ["## 2. Realism vs real clips of the same label", "",
               "Each cell: generated / real (means over the label's samples and real clips). "
-              "Foot alternation only for locomotion labels.", ""]
+              "Foot alternation only for locomotion labels. *accel, every style*: generated over the mean of "
+              "every clip of the label, all splits (its count in brackets): a Bandai label's few test takes "
+              "are 2 of its styles (byebye's are chimpira and feminine, calmer than its other takes), and the "
+              "prompts name none.", ""]
     rows = []
     for lab, r in result["realism"].items():
         g, re = r["generated"], r["real"] or {}
@@ -151,8 +158,11 @@ def to_markdown(result: dict[str, Any], png: str | None = "quality.png") -> str:
                 cells.append("·")
                 continue
             cells.append(f"{_num(g.get(k), k)} / {_num(re.get(k), k)}")
+        every = r.get("real_every_style")
+        cells.append(f"{_num(g.get('accel_m_s2'), 'accel_m_s2')} / {_num(every['accel_m_s2'], 'accel_m_s2')} "
+                     f"({every['num_clips']})" if every and g.get("accel_m_s2") is not None else "–")
         rows.append([lab] + cells)
-    lines += _table(["label"] + [REALISM_HEADERS[k] for k in REALISM_KEYS], rows) + [""]
+    lines += _table(["label"] + [REALISM_HEADERS[k] for k in REALISM_KEYS] + ["accel, every style"], rows) + [""]
     lines += ["With the studio's foot cleanup (`foot_cleanup=True`: planted feet locked by leg IK and, "
               "without a control, the body carried over them), on the same samples: generated / real.", ""]
     rows = []
