@@ -117,9 +117,10 @@ class Match:
 @dataclass
 class Start:
     """A clip to start sampling from (:meth:`RetrievalBank.starts`): bank clip, mirrored, first
-    frame (None: any; -1: time-stretched or looped), the pelvis route to lay it onto (or None), caption
-    relevance, best caption, how well it fits the control, and whether it is a walk borrowed
-    from another kind of motion because none of the prompt's own clips walks the route."""
+    frame (None: any; -1: time-stretched, held or looped), the pelvis route to lay it onto (or
+    None), caption relevance, best caption, how well it fits the control, and whether it is a
+    walk borrowed from another kind of motion because none of the prompt's own clips walks the
+    route."""
 
     clip: int
     mirror: bool
@@ -136,6 +137,8 @@ LOOP_MIN_FRAMES = 16  # the shortest cycle a clip loops over
 LOOP_BLEND = 6        # frames over which a loop seam's pose difference fades out
 _LOOP_VEL_WEIGHT = 4.0  # velocity (m / frame) against pose (m) in the loop-point match
 GAIT_SPEED_M_S = 0.5  # a looped clip whose pelvis travels faster than this may start at any phase
+REST_FRAMES = 5       # a clip that is not a gait and whose joints move slower than
+REST_SPEED_M_S = 0.15  # this (mean, m/s) over its last REST_FRAMES frames ends at rest: it is held, not looped
 
 
 def stretch(joints: np.ndarray, frames: int) -> np.ndarray:
@@ -148,18 +151,31 @@ def stretch(joints: np.ndarray, frames: int) -> np.ndarray:
 def extend(joints: np.ndarray, frames: int, rng: np.random.Generator | None = None,
            pair: tuple[int, int] | None = None) -> tuple[np.ndarray, str]:
     """A clip ``(T, 22, 3)`` shorter than ``frames``, brought to ``frames`` frames, and how:
-    time-stretched when at most ``MAX_STRETCH`` times shorter, else looped (:func:`loop_clip`).
-    A gait (pelvis faster than ``GAIT_SPEED_M_S`` on average) starts at a random point of its
-    loop when ``rng`` is given, so two samples of one run differ in phase, not only in noise;
-    any other clip starts where its action starts (from a random phase, a raised hand began
-    raised: the raise probes at 6 s fell to 25 %). Stretching a 77-frame run over a 197-frame
-    window played it 2.6x slower, and the model made a 0.5 m/s jog of it (the run probe asks
-    1.3 m/s). ``pair``: the clip's :func:`loop_points` when already known."""
+    time-stretched when at most ``MAX_STRETCH`` times shorter; else held on its last pose when
+    it is a one-off action that ends at rest (:func:`ends_at_rest`: a bow, a raise, a goodbye),
+    else looped (:func:`loop_clip`). A gait (pelvis faster than ``GAIT_SPEED_M_S`` on average)
+    starts at a random point of its loop when ``rng`` is given, so two samples of one run
+    differ in phase, not only in noise; any other clip starts where its action starts (from a
+    random phase, a raised hand began raised: the raise probes at 6 s fell to 25 %). Stretching
+    a 77-frame run over a 197-frame window played it 2.6x slower, and the model made a 0.5 m/s
+    jog of it (the run probe asks 1.3 m/s); looping a 45-frame bow over 6 s bowed three times.
+    ``pair``: the clip's :func:`loop_points` when already known."""
     if len(joints) * MAX_STRETCH >= frames:
         return stretch(joints, frames), f"stretched {len(joints)} -> {frames} frames"
     gait = np.linalg.norm(np.diff(joints[:, 0, [0, 2]], axis=0), axis=-1).mean() * sk.FPS > GAIT_SPEED_M_S
+    if not gait and ends_at_rest(joints):
+        held = np.concatenate([joints, np.repeat(joints[-1:], frames - len(joints), 0)])
+        return held, f"held {len(joints)} -> {frames} frames (its last pose from frame {len(joints) - 1})"
     out, (a, b), skip = loop_clip(joints, frames, rng if gait else None, pair)
     return out, f"looped {len(joints)} -> {frames} frames (frames {a}..{b}, from frame {skip})"
+
+
+def ends_at_rest(joints: np.ndarray) -> bool:
+    """Whether a clip ``(T, 22, 3)`` ends still: its joints' mean speed over the last
+    ``REST_FRAMES`` frames at most ``REST_SPEED_M_S`` (the bank's bows, goodbyes and raises: a
+    median 0.03-0.09 m/s; its walks 1.0-1.2, dances 0.9)."""
+    tail = np.asarray(joints, dtype=np.float64)[-REST_FRAMES - 1:]
+    return bool(np.linalg.norm(np.diff(tail, axis=0), axis=-1).mean() * sk.FPS <= REST_SPEED_M_S)
 
 
 def loop_points(joints: np.ndarray) -> tuple[int, int]:
@@ -607,7 +623,7 @@ class RetrievalBank:
 
     def window(self, start: Start, length: int, rng: np.random.Generator) -> tuple[np.ndarray, str]:
         """``(length + 1, 22, 3)`` joints of a :class:`Start` and how they were cut: laid onto its
-        route, its own window, a random window, or (a short clip) time-stretched or looped
+        route, its own window, a random window, or (a short clip) time-stretched, held or looped
         (:func:`extend`)."""
         from omni.path_warp import warp_onto_path
 

@@ -117,6 +117,31 @@ def test_a_route_that_mostly_stands_is_not_walked():
     assert pelvis_path(target, mask, 60) is not None          # the approach alone is a route
 
 
+
+def test_a_one_off_action_that_ends_at_rest_is_held_not_looped():
+    """omni.retrieval.extend: a bow (down and up again, then still) brought to 3x its length plays
+    once and holds its last pose (looped, it bowed three times); a gait that ends at rest still
+    loops, and a clip that ends moving loops."""
+    from omni.retrieval import REST_FRAMES, ends_at_rest, extend
+
+    bow = walking_clip(45, 0.0)
+    head = sk.JOINT_INDEX["head"]
+    dip = np.clip(np.sin(np.arange(45) * np.pi / 30), 0, None)          # down and up over 30 frames, then still
+    bow[:, head, 2] += 0.3 * dip
+    bow[:, head, 1] -= 0.2 * dip
+    assert ends_at_rest(bow)
+    out, how = extend(bow, 135, np.random.default_rng(0))
+    assert how == "held 45 -> 135 frames (its last pose from frame 44)" and out.shape == (135, sk.NUM_JOINTS, 3)
+    assert np.array_equal(out[:45], bow) and np.allclose(out[45:], bow[-1])
+    drops = np.flatnonzero(np.diff((out[:, head, 1] < bow[0, head, 1] - 0.1).astype(int)) == 1)
+    assert len(drops) == 1                                              # one bow
+    moving = bow.copy()
+    moving[-REST_FRAMES - 1:, :, 2] += np.linspace(0, 0.2, REST_FRAMES + 1)[:, None]   # still moving at its end
+    assert not ends_at_rest(moving) and extend(moving, 135)[1].startswith("looped")
+    run = walking_clip(70, 2.5, period=8)
+    stopped = np.concatenate([run, np.repeat(run[-1:], REST_FRAMES + 1, 0)])     # a run that stops
+    assert ends_at_rest(stopped) and extend(stopped, 197)[1].startswith("looped")
+
 def test_a_short_clip_loops_at_its_own_pace():
     """omni.retrieval.extend: a 70-frame run (2.5 m/s) brought to 197 frames loops at its pace
     (stretched, it would play at 0.9 m/s) with no jump at the seams and its feet still planted
@@ -137,7 +162,9 @@ def test_a_short_clip_loops_at_its_own_pace():
     skip = int(how.rsplit("from frame ", 1)[1].rstrip(")"))
     assert skip > 0 and np.allclose(other[0, 1:] - other[0, :1], out[skip, 1:] - out[skip, :1], atol=1e-6)
     assert np.linalg.norm(np.diff(other[:, 0, [0, 2]], axis=0), axis=-1).mean() * sk.FPS == pytest.approx(2.5, rel=0.05)
-    # a clip that stays in place (a raised hand, a bow) starts where its action starts
-    assert extend(walking_clip(40, 0.0), 197, np.random.default_rng(3))[1].endswith("from frame 0)")
+    # a clip that stays in place and moves to its end (swaying, dancing) starts where its action starts
+    sway = walking_clip(40, 0.0)
+    sway[..., 0] += 0.05 * np.sin(np.arange(40) * 2 * np.pi * 1.5 / sk.FPS)[:, None]   # 1.5 Hz, to the last frame
+    assert extend(sway, 197, np.random.default_rng(3))[1].endswith("from frame 0)")
     near, how = extend(walking_clip(160), int(160 * MAX_STRETCH))
     assert how.startswith("stretched") and len(near) == int(160 * MAX_STRETCH)
