@@ -38,6 +38,7 @@ def test_generate_end_to_end(tmp_path):
     assert json.loads((out / "control.json").read_text())["joints"]["pelvis"][1] == {"frame": 30, "x": 0.3, "z": 1.0}
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["settings"]["steps"] == 6 and metrics["settings"]["seed"] == 1
+    assert metrics["settings"]["foot_cleanup"] is True    # as in the studio; --no-foot-cleanup turns it off
     assert len(metrics["metrics"]) == 2 and metrics["metrics"][0]["num_keyframes"] == 3
     assert metrics["metrics"][0]["max_error_m"] < 0.05
 
@@ -97,12 +98,14 @@ def test_generate_takes_a_gallery_preset_as_control(tmp_path, capsys):
     # --preset-file: the preset's prompt when --text is not given; its control checked at its length
     out = tmp_path / "wave"
     rc = main(["generate", "--preset-file", str(ROOT / "examples/wave_right_hand.json"), "--out", str(out),
-               "--random-init", "tiny", "--steps", "2", "--seed", "3", "--preset", "fast", "--no-video"])
+               "--random-init", "tiny", "--steps", "2", "--seed", "3", "--preset", "fast", "--no-video",
+               "--no-foot-cleanup"])
     assert rc == 0, capsys.readouterr().err
     wave = json.loads((ROOT / "examples/wave_right_hand.json").read_text())
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["text"] == wave["prompt"] and metrics["settings"]["seed"] == 3
     assert metrics["settings"]["preset"] == "fast" and metrics["settings"]["length"] == 120
+    assert metrics["settings"]["foot_cleanup"] is False
 
 
 def test_preset_file_errors_name_the_file_and_field(tmp_path, capsys):

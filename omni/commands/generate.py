@@ -27,6 +27,9 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", default=None, help="cpu / cuda (default: auto)")
     parser.add_argument("--no-glb", action="store_true", help="skip the GLB files")
     parser.add_argument("--no-video", action="store_true", help="skip the MP4 / GIF renders (about 2 s per sample)")
+    parser.add_argument("--foot-cleanup", action=argparse.BooleanOptionalAction, default=True,
+                        help="lock planted feet on the floor (omni.motion.foot_cleanup; on by default, as in the "
+                             "studio; --no-foot-cleanup: the network's own feet, as the paper's method gives them)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -36,7 +39,9 @@ def run(args: argparse.Namespace) -> int:
     if inputs.preset_file is not None:
         print(inputs.describe())
     pipe = load_pipeline(args)
-    overrides = {} if args.cfg_scale is None else {"cfg_scale": args.cfg_scale}
+    overrides = {"foot_cleanup": bool(args.foot_cleanup)}
+    if args.cfg_scale is not None:
+        overrides["cfg_scale"] = args.cfg_scale
     with denoising_progress() as progress:
         result = pipe.generate(inputs.text, control=inputs.control, length=inputs.length, seed=inputs.seed,
                                num_samples=inputs.num_samples, preset=inputs.preset, steps=args.steps,
