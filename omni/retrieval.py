@@ -136,7 +136,7 @@ MAX_STRETCH = 1.25   # a clip at most this much shorter than the window is time-
 LOOP_MIN_FRAMES = 16  # the shortest cycle a clip loops over
 LOOP_BLEND = 6        # frames over which a loop seam's pose difference fades out
 _LOOP_VEL_WEIGHT = 4.0  # velocity (m / frame) against pose (m) in the loop-point match
-GAIT_SPEED_M_S = 0.5  # a looped clip whose pelvis travels faster than this may start at any phase
+GAIT_SPEED_M_S = 0.5  # a clip whose pelvis travels faster than this (a gait) may start at any frame or phase
 REST_FRAMES = 5       # a clip that is not a gait and whose joints move slower than
 REST_SPEED_M_S = 0.15  # this (mean, m/s) over its last REST_FRAMES frames ends at rest: it is held, not looped
 
@@ -152,7 +152,7 @@ def extend(joints: np.ndarray, frames: int, rng: np.random.Generator | None = No
            pair: tuple[int, int] | None = None) -> tuple[np.ndarray, str]:
     """A clip ``(T, 22, 3)`` shorter than ``frames``, brought to ``frames`` frames, and how:
     time-stretched when at most ``MAX_STRETCH`` times shorter; else held on its last pose when
-    it is a one-off action that ends at rest (:func:`at_rest`: a bow, a raise, a goodbye),
+    it is a one-off action that ends at rest (:func:`ends_at_rest`: a bow, a raise, a goodbye),
     else looped (:func:`loop_clip`). A gait (pelvis faster than ``GAIT_SPEED_M_S`` on average)
     starts at a random point of its loop when ``rng`` is given, so two samples of one run
     differ in phase, not only in noise; any other clip starts where its action starts (from a
@@ -162,21 +162,26 @@ def extend(joints: np.ndarray, frames: int, rng: np.random.Generator | None = No
     ``pair``: the clip's :func:`loop_points` when already known."""
     if len(joints) * MAX_STRETCH >= frames:
         return stretch(joints, frames), f"stretched {len(joints)} -> {frames} frames"
-    gait = np.linalg.norm(np.diff(joints[:, 0, [0, 2]], axis=0), axis=-1).mean() * sk.FPS > GAIT_SPEED_M_S
-    if not gait and at_rest(joints):
+    gait = is_gait(joints)
+    if not gait and ends_at_rest(joints):
         held = np.concatenate([joints, np.repeat(joints[-1:], frames - len(joints), 0)])
         return held, f"held {len(joints)} -> {frames} frames (its last pose from frame {len(joints) - 1})"
     out, (a, b), skip = loop_clip(joints, frames, rng if gait else None, pair)
     return out, f"looped {len(joints)} -> {frames} frames (frames {a}..{b}, from frame {skip})"
 
 
-def at_rest(joints: np.ndarray, end: bool = True) -> bool:
-    """Whether a clip ``(T, 22, 3)`` is still at its end (``end``) or its start: its joints' mean
-    speed over those ``REST_FRAMES`` frames at most ``REST_SPEED_M_S`` (the bank's bows,
-    goodbyes and raises end at a median 0.03-0.09 m/s; its walks 1.0-1.2, dances 0.9)."""
-    j = np.asarray(joints, dtype=np.float64)
-    part = j[-REST_FRAMES - 1:] if end else j[:REST_FRAMES + 1]
-    return bool(np.linalg.norm(np.diff(part, axis=0), axis=-1).mean() * sk.FPS <= REST_SPEED_M_S)
+def is_gait(joints: np.ndarray) -> bool:
+    """Whether a clip ``(T, 22, 3)`` travels: its pelvis faster than ``GAIT_SPEED_M_S`` on average
+    over the floor (a walk, a run); a wave, a bow, a kick, a dance in place does not."""
+    return bool(np.linalg.norm(np.diff(joints[:, 0, [0, 2]], axis=0), axis=-1).mean() * sk.FPS > GAIT_SPEED_M_S)
+
+
+def ends_at_rest(joints: np.ndarray) -> bool:
+    """Whether a clip ``(T, 22, 3)`` ends still: its joints' mean speed over its last
+    ``REST_FRAMES`` frames at most ``REST_SPEED_M_S`` (the bank's bows, goodbyes and raises: a
+    median 0.03-0.09 m/s; its walks 1.0-1.2, dances 0.9)."""
+    tail = np.asarray(joints, dtype=np.float64)[-REST_FRAMES - 1:]
+    return bool(np.linalg.norm(np.diff(tail, axis=0), axis=-1).mean() * sk.FPS <= REST_SPEED_M_S)
 
 
 def loop_points(joints: np.ndarray) -> tuple[int, int]:
@@ -632,10 +637,11 @@ class RetrievalBank:
         if start.path is not None:
             return warp_onto_path(joints, start.frame, start.path, length + 1), f"walked from frame {start.frame}"
         if len(joints) >= length + 1:
-            # a clip that begins at rest begins its action there (a random window cut off a
-            # wave's raise: "a man is waving his right hand" started with the hand up)
-            a = start.frame if start.frame is not None else 0 if at_rest(joints, end=False) \
-                else int(rng.integers(0, len(joints) - length))
+            # a gait from any frame; any other clip from where its action starts, as extend() plays
+            # it (a random window cut off a wave's raise: "a man is waving his right hand" began
+            # with the hand up, "a person waving both arms over the head" with both up)
+            a = start.frame if start.frame is not None else int(rng.integers(0, len(joints) - length)) \
+                if is_gait(joints) else 0
             return joints[a:a + length + 1], f"frames {a}..{a + length}"
         # a controlled start (frame -1) was fitted from the loop's first frame: keep it there
         return self._extend(start.clip, joints, length + 1, rng if start.frame is None else None)

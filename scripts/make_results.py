@@ -2,7 +2,7 @@
 
     PYTHONPATH=. .venv/bin/python scripts/make_results.py
 
-Reads docs/results/{bench_sampling,control_quality,retrieval,training_curve,results}.json and
+Reads docs/results/{bench_sampling,control_quality,retrieval,training_curve,cfg_scale,results}.json and
 docs/results/quality/quality.json when present; a missing file leaves its section out and says so.
 Each section names the command that produced its JSON, so every table can be reproduced.
 """
@@ -211,6 +211,31 @@ def still_legs_section(d: dict) -> list[str]:
     return out + [""]
 
 
+
+def cfg_section(d: dict) -> list[str]:
+    seeds = d["fid_seeds"]
+    out = ["## Classifier-free guidance scale of a retrieval start", "",
+           f"`.venv/bin/python benchmarks/cfg_scale.py --checkpoint omni/weights/default --scales "
+           f"{','.join(str(r['cfg_scale']) for r in d['rows'])} --out docs/results/cfg_scale.json` — preset "
+           f"`{d['preset']}` with `cfg_scale` overridden, no control: the quality report's prompt probes (4 user "
+           f"prompts × {d['prompt_seeds']} seeds a label), acceleration within 1.3× of real (test takes / every take "
+           f"of the label), skating, and FID / R@3 on {d['num_samples']} test captions for each caption draw "
+           f"(seeds {', '.join(map(str, seeds))}; FID moves with the captions drawn, so each draw's real FID is given).",
+           "", *_header("cfg scale", "probes passed", "worst label", "accel within 1.3× (test / every take)",
+                        "skating", *[f"FID seed {s} (real)" for s in seeds], "R@3 seed 0")]
+    for r in d["rows"]:
+        worst = r["prompt_pass_rate_worst_label"]
+        out.append(f"| {_f(r['cfg_scale'], 1)} | {_f(r['prompt_pass_rate'], 3)} | {worst[1]} {_f(worst[0], 2)} | "
+                   f"{r['labels_within_1_3x_real_accel']} / {r['labels_within_1_3x_every_style_accel']} of "
+                   f"{r['labels_compared']} | {_f(r['skating_generated'], 3)} | "
+                   + " | ".join(f"{_f(f['fid'], 3)} ({_f(f['fid_real'], 3)})" for f in r["fid"])
+                   + f" | {_f(r['fid'][0]['r_top3'], 3)} |")
+    labels = list(d["rows"][0]["labels"])
+    out += ["", "Probe pass rate per label:", "", *_header("cfg scale", *labels)]
+    out += [f"| {_f(r['cfg_scale'], 1)} | " + " | ".join(_f(r["labels"][lab], 2) for lab in labels) + " |"
+            for r in d["rows"]]
+    return out + [""]
+
 def load_section(d: dict) -> list[str]:
     out = ["## Many users at once", "", f"`{d['command']}` (machine load average before: "
            f"{d.get('load_average_before')}). Lost must be 0; every completed job's GLB is validated.", "",
@@ -318,6 +343,7 @@ def main() -> None:
     for name, fn in (("bench_sampling.json", speed_section), ("control_quality.json", control_section),
                      ("retrieval.json", retrieval_section), ("training_curve.json", curve_section),
                      ("denoise_floor.json", floor_section), ("still_legs.json", still_legs_section),
+                     ("cfg_scale.json", cfg_section),
                      ("sampler_sweep.json", sweep_section),
                      ("benchmarks/results/load.json", load_section),
                      ("benchmarks/results/fuzz_control.json", fuzz_section),

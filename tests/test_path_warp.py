@@ -122,14 +122,14 @@ def test_a_one_off_action_that_ends_at_rest_is_held_not_looped():
     """omni.retrieval.extend: a bow (down and up again, then still) brought to 3x its length plays
     once and holds its last pose (looped, it bowed three times); a gait that ends at rest still
     loops, and a clip that ends moving loops."""
-    from omni.retrieval import REST_FRAMES, at_rest, extend
+    from omni.retrieval import REST_FRAMES, ends_at_rest, extend
 
     bow = walking_clip(45, 0.0)
     head = sk.JOINT_INDEX["head"]
     dip = np.clip(np.sin(np.arange(45) * np.pi / 30), 0, None)          # down and up over 30 frames, then still
     bow[:, head, 2] += 0.3 * dip
     bow[:, head, 1] -= 0.2 * dip
-    assert at_rest(bow) and at_rest(bow, end=False)
+    assert ends_at_rest(bow)
     out, how = extend(bow, 135, np.random.default_rng(0))
     assert how == "held 45 -> 135 frames (its last pose from frame 44)" and out.shape == (135, sk.NUM_JOINTS, 3)
     assert np.array_equal(out[:45], bow) and np.allclose(out[45:], bow[-1])
@@ -137,10 +137,10 @@ def test_a_one_off_action_that_ends_at_rest_is_held_not_looped():
     assert len(drops) == 1                                              # one bow
     moving = bow.copy()
     moving[-REST_FRAMES - 1:, :, 2] += np.linspace(0, 0.2, REST_FRAMES + 1)[:, None]   # still moving at its end
-    assert not at_rest(moving) and extend(moving, 135)[1].startswith("looped")
+    assert not ends_at_rest(moving) and extend(moving, 135)[1].startswith("looped")
     run = walking_clip(70, 2.5, period=8)
     stopped = np.concatenate([run, np.repeat(run[-1:], REST_FRAMES + 1, 0)])     # a run that stops
-    assert at_rest(stopped) and extend(stopped, 197)[1].startswith("looped")
+    assert ends_at_rest(stopped) and extend(stopped, 197)[1].startswith("looped")
 
 def test_a_short_clip_loops_at_its_own_pace():
     """omni.retrieval.extend: a 70-frame run (2.5 m/s) brought to 197 frames loops at its pace

@@ -213,6 +213,28 @@ def test_a_caption_of_the_other_number_of_hands_is_ruled_out(pipe_and_bank):
         for m in bank.query(q, k=3, prompt=prompt):
             assert not other[bank.captions.index(m.caption)], (prompt, m.caption)
 
+
+def test_a_window_of_a_clip_in_place_begins_with_it(pipe_and_bank):
+    """RetrievalBank.window, no control: a clip that does not travel (a raise, a wave: not
+    ``is_gait``) is cut from its first frame whatever the generator, where its action starts; a
+    gait from a random one."""
+    from omni.retrieval import Start, is_gait
+
+    _, bank, _, _ = pipe_and_bank
+    seen = {True: 0, False: 0}
+    for c in range(len(bank)):
+        joints = bank.joints(c, False)
+        n = len(joints) // 2
+        if n < 24:
+            continue
+        gait = is_gait(joints)
+        begins = {bank.window(Start(c, False, None, None, 0.0, "", {}), n, np.random.default_rng(s))[1]
+                  .split()[1].split("..")[0] for s in range(6)}
+        assert len(begins) > 1 if gait else begins == {"0"}, (c, gait, begins)
+        seen[gait] += 1
+    assert seen[True] and seen[False], "the tiny bank has gaits and clips in place"
+
+
 def test_bank_refuses_another_model(pipe_and_bank):
     _, _, folder, other_norm = pipe_and_bank
     with pytest.raises(ValueError, match="another model"):
