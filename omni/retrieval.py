@@ -137,8 +137,8 @@ LOOP_MIN_FRAMES = 16  # the shortest cycle a clip loops over
 LOOP_BLEND = 6        # frames over which a loop seam's pose difference fades out
 _LOOP_VEL_WEIGHT = 4.0  # velocity (m / frame) against pose (m) in the loop-point match
 GAIT_SPEED_M_S = 0.5  # a clip whose pelvis travels faster than this (a gait) may start at any frame or phase
-REST_FRAMES = 5       # a clip that is not a gait and whose joints move slower than
-REST_SPEED_M_S = 0.15  # this (mean, m/s) over its last REST_FRAMES frames ends at rest: it is held, not looped
+REST_FRAMES = 5        # ends_at_rest: a clip's last frames whose joints move slower
+REST_SPEED_M_S = 0.15  # than this (mean, m/s): a one-off action, held on its last pose rather than looped
 
 
 def stretch(joints: np.ndarray, frames: int) -> np.ndarray:
@@ -629,8 +629,8 @@ class RetrievalBank:
 
     def window(self, start: Start, length: int, rng: np.random.Generator) -> tuple[np.ndarray, str]:
         """``(length + 1, 22, 3)`` joints of a :class:`Start` and how they were cut: laid onto its
-        route, its own window, a random window, or (a short clip) time-stretched, held or looped
-        (:func:`extend`)."""
+        route, its own window (a control's fit), a gait's random window, any other clip's first
+        frames, or (a short clip) time-stretched, held or looped (:func:`extend`)."""
         from omni.path_warp import warp_onto_path
 
         joints = self.joints(start.clip, start.mirror)

@@ -60,7 +60,6 @@ def named_side(text: str) -> str | None:
     return sides.pop() if len(sides) == 1 else None
 
 
-
 _BOTH_HANDS = re.compile(r"\b(?:both|two)(?: of (?:his|her|their))? (?:hands|arms)\b|\bboth-handed\b|\btwo-handed\b",
                          re.IGNORECASE)
 _ONE_HAND = re.compile(r"\b(?:one|a|single|left|right|his|her|their|the) (?:hand|arm)\b(?!s)|\bone-handed\b",
@@ -73,6 +72,7 @@ def named_hands(text: str) -> str | None:
     (neither, or both kinds of phrase: "raises one hand, then both hands")."""
     both, one = bool(_BOTH_HANDS.search(text)), bool(_ONE_HAND.search(text))
     return "both" if both and not one else "one" if one and not both else None
+
 
 CONTENT_PHRASES: dict[str, dict[str, list[str]]] = {
     "dataset-1": {
