@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -50,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--prompt-seeds", type=int, default=2)
     ap.add_argument("--num-samples", type=int, default=256)
     ap.add_argument("--fid-seeds", default="0,1")
-    ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--out", type=Path, default=Path("docs/results/cfg_scale.json"))
     args = ap.parse_args(argv)
     scales = parse_scales(args.scales)
     try:
@@ -80,13 +81,13 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(row)
         print(f"cfg {scale}: probes {row['prompt_pass_rate']:.3f}, skating {row['skating_generated']:.3f}, FID "
               + ", ".join(f"{f['fid']:.3f} (real {f['fid_real']:.3f})" for f in row["fid"]), flush=True)
-    out = {"checkpoint": args.checkpoint, "preset": "default", "prompt_seeds": args.prompt_seeds,
-           "num_samples": args.num_samples, "fid_seeds": fid_seeds, "rows": rows,
-           "seconds": round(time.perf_counter() - t0, 1)}
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(out, indent=1))
-        print(f"wrote {args.out}")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps({
+        "command": shlex.join(["python", "benchmarks/cfg_scale.py", *(sys.argv[1:] if argv is None else argv)]),
+        "checkpoint": args.checkpoint, "preset": "default", "prompt_seeds": args.prompt_seeds,
+        "num_samples": args.num_samples, "fid_seeds": fid_seeds, "rows": rows,
+        "seconds": round(time.perf_counter() - t0, 1)}, indent=1))
+    print(f"wrote {args.out}")
     return 0
 
 
