@@ -137,6 +137,7 @@ LOOP_MIN_FRAMES = 16  # the shortest cycle a clip loops over
 LOOP_BLEND = 6        # frames over which a loop seam's pose difference fades out
 _LOOP_VEL_WEIGHT = 4.0  # velocity (m / frame) against pose (m) in the loop-point match
 GAIT_SPEED_M_S = 0.5  # a clip whose pelvis travels faster than this (a gait) may start at any frame or phase
+IN_PLACE_SPEED_M_S = 0.25  # a clip whose pelvis is slower than this (a gesture) starts where its action starts
 REST_FRAMES = 5        # ends_at_rest: a clip's last frames whose joints move slower
 REST_SPEED_M_S = 0.15  # than this (mean, m/s): a one-off action, held on its last pose rather than looped
 
@@ -170,10 +171,16 @@ def extend(joints: np.ndarray, frames: int, rng: np.random.Generator | None = No
     return out, f"looped {len(joints)} -> {frames} frames (frames {a}..{b}, from frame {skip})"
 
 
+def pelvis_speed(joints: np.ndarray) -> float:
+    """A clip's ``(T, 22, 3)`` mean pelvis speed over the floor, m/s: the bank's walks and runs
+    1.0-2.7, its kicks, punches, slashes and dances 0.4-0.45 (they step about), its waves,
+    raises, bows and goodbyes 0.02-0.09."""
+    return float(np.linalg.norm(np.diff(joints[:, 0, [0, 2]], axis=0), axis=-1).mean() * sk.FPS)
+
+
 def is_gait(joints: np.ndarray) -> bool:
-    """Whether a clip ``(T, 22, 3)`` travels: its pelvis faster than ``GAIT_SPEED_M_S`` on average
-    over the floor (a walk, a run); a wave, a bow, a kick, a dance in place does not."""
-    return bool(np.linalg.norm(np.diff(joints[:, 0, [0, 2]], axis=0), axis=-1).mean() * sk.FPS > GAIT_SPEED_M_S)
+    """Whether a clip travels: its pelvis faster than ``GAIT_SPEED_M_S`` (a walk, a run)."""
+    return pelvis_speed(joints) > GAIT_SPEED_M_S
 
 
 def ends_at_rest(joints: np.ndarray) -> bool:
@@ -629,19 +636,20 @@ class RetrievalBank:
 
     def window(self, start: Start, length: int, rng: np.random.Generator) -> tuple[np.ndarray, str]:
         """``(length + 1, 22, 3)`` joints of a :class:`Start` and how they were cut: laid onto its
-        route, its own window (a control's fit), a gait's random window, any other clip's first
-        frames, or (a short clip) time-stretched, held or looped (:func:`extend`)."""
+        route, its own window (a control's fit), a gesture's first frames, any other clip's
+        random window, or (a short clip) time-stretched, held or looped (:func:`extend`)."""
         from omni.path_warp import warp_onto_path
 
         joints = self.joints(start.clip, start.mirror)
         if start.path is not None:
             return warp_onto_path(joints, start.frame, start.path, length + 1), f"walked from frame {start.frame}"
         if len(joints) >= length + 1:
-            # a gait from any frame; any other clip from where its action starts, as extend() plays
-            # it (a random window cut off a wave's raise: "a man is waving his right hand" began
-            # with the hand up, "a person waving both arms over the head" with both up)
-            a = start.frame if start.frame is not None else int(rng.integers(0, len(joints) - length)) \
-                if is_gait(joints) else 0
+            # a gesture from where its action starts (a random window cut off a wave's raise: "a
+            # man is waving his right hand" began with the hand up, "a person waving both arms over
+            # the head" with both up); a gait or a kicking, dancing sequence from any frame (from
+            # its first, two samples of a kick were one: diversity 0.35 -> 0.04 m)
+            a = start.frame if start.frame is not None else 0 if pelvis_speed(joints) < IN_PLACE_SPEED_M_S \
+                else int(rng.integers(0, len(joints) - length))
             return joints[a:a + length + 1], f"frames {a}..{a + length}"
         # a controlled start (frame -1) was fitted from the loop's first frame: keep it there
         return self._extend(start.clip, joints, length + 1, rng if start.frame is None else None)

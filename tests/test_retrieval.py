@@ -214,11 +214,11 @@ def test_a_caption_of_the_other_number_of_hands_is_ruled_out(pipe_and_bank):
             assert not other[bank.captions.index(m.caption)], (prompt, m.caption)
 
 
-def test_a_window_of_a_clip_in_place_begins_with_it(pipe_and_bank):
-    """RetrievalBank.window, no control: a clip that does not travel (a raise, a wave: not
-    ``is_gait``) is cut from its first frame whatever the generator, where its action starts; a
-    gait from a random one."""
-    from omni.retrieval import Start, is_gait
+def test_a_window_of_a_gesture_begins_with_it(pipe_and_bank):
+    """RetrievalBank.window, no control: a clip whose pelvis stays put (a raise, a wave: below
+    ``IN_PLACE_SPEED_M_S``) is cut from its first frame whatever the generator, where its action
+    starts; a gait or a sequence that steps about (a kick, a dance) from a random one."""
+    from omni.retrieval import IN_PLACE_SPEED_M_S, Start, pelvis_speed
 
     _, bank, _, _ = pipe_and_bank
     seen = {True: 0, False: 0}
@@ -227,12 +227,12 @@ def test_a_window_of_a_clip_in_place_begins_with_it(pipe_and_bank):
         n = len(joints) // 2
         if n < 24:
             continue
-        gait = is_gait(joints)
+        gesture = pelvis_speed(joints) < IN_PLACE_SPEED_M_S
         begins = {bank.window(Start(c, False, None, None, 0.0, "", {}), n, np.random.default_rng(s))[1]
                   .split()[1].split("..")[0] for s in range(6)}
-        assert len(begins) > 1 if gait else begins == {"0"}, (c, gait, begins)
-        seen[gait] += 1
-    assert seen[True] and seen[False], "the tiny bank has gaits and clips in place"
+        assert begins == {"0"} if gesture else len(begins) > 1, (c, gesture, begins)
+        seen[gesture] += 1
+    assert seen[True] and seen[False], "the tiny bank has gestures and clips that travel"
 
 
 def test_bank_refuses_another_model(pipe_and_bank):
