@@ -578,10 +578,11 @@ class OmniControlPipeline:
         At low noise the network passes part of its input's noise through (benchmarks/
         denoise_floor.py): a standing person's knees and feet came out trembling by millimetres
         and creeping over the floor. Measured side by side (benchmarks/still_legs.py, the 9
-        standing labels x 4 user prompts x 2 seeds): the legs' acceleration 1.24 -> 0.27 m/s² (real
-        0.15), the feet's creep 13.9 -> 1.2 cm (real 0.8), the probes as passed (83 %); the whole
-        body's acceleration over real 2.03 -> 1.70, what is left being the network's own arms and
-        torso (a wave's arms, weaker than real, then show: wave_both 1.00 -> 0.78).
+        standing labels x 4 user prompts x 2 seeds, starts held rather than looped): the legs'
+        acceleration 1.22 -> 0.22 m/s² (real 0.15), the feet's creep 14.8 -> 0.9 cm (real 0.8), the
+        probes 85 -> 83 % (one wave_both sample); the whole body's acceleration over real 1.77 ->
+        1.42, what is left being the network's own arms and torso (a wave's arms, weaker than
+        real, then show: wave_both 0.94 -> 0.72).
         """
         if init_x0 is None or report is None:
             return None
