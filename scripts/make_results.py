@@ -211,7 +211,6 @@ def still_legs_section(d: dict) -> list[str]:
     return out + [""]
 
 
-
 def cfg_section(d: dict) -> list[str]:
     seeds = d["fid_seeds"]
     out = ["## Classifier-free guidance scale of a retrieval start", "",
@@ -235,6 +234,7 @@ def cfg_section(d: dict) -> list[str]:
     out += [f"| {_f(r['cfg_scale'], 1)} | " + " | ".join(_f(r["labels"][lab], 2) for lab in labels) + " |"
             for r in d["rows"]]
     return out + [""]
+
 
 def load_section(d: dict) -> list[str]:
     out = ["## Many users at once", "", f"`{d['command']}` (machine load average before: "
