@@ -171,6 +171,27 @@ def test_cli_option_parsing_and_errors(tmp_path):
     assert set(CONTROL_SETTINGS) >= {"sparse_1", "dense_100", "inbetween"}
 
 
+
+def test_a_label_s_samples_do_not_depend_on_the_other_labels_asked(probe_data):
+    """prompt_following: a label's samples are seeded by its place among all labels, so a report of
+    some labels generates exactly the samples the full report has for them."""
+    from omni.eval.probes import ACTION_LABELS
+    from omni.eval.quality import Generator, prompt_following
+    from omni.motion.normalization import FeatureNorm, HintNorm
+    from omni.pipeline import OmniControlPipeline
+
+    pipe = OmniControlPipeline.random_init(feature_norm=FeatureNorm.from_dir(probe_data),
+                                           hint_norm=HintNorm.from_dir(probe_data), device="cpu")
+    gen = Generator(pipe, "fast", 1, {"guidance_iters": 1, "guidance_iters_late": 1})
+    runs = {}
+    for labels in (("walk", "kick"), ("kick",)):
+        cfg = QualityConfig(prompt_seeds=1, labels=labels, seed=3)
+        records, _ = prompt_following(gen, cfg, {lab: 30 for lab in labels}, None)
+        runs[labels] = [r for r in records if r["label"] == "kick"]
+    assert [r["seed"] for r in runs[("kick",)]] == [3 + 1000 * ACTION_LABELS.index("kick") + p for p in range(4)]
+    assert [r["seed"] for r in runs[("walk", "kick")]] == [r["seed"] for r in runs[("kick",)]]
+    assert [r["values"] for r in runs[("walk", "kick")]] == [r["values"] for r in runs[("kick",)]]
+
 def test_pass_interval_is_wilsons():
     """The per-label pass rate is read against its 90 % Wilson interval (scipy's, as reference)."""
     from scipy.stats import binomtest

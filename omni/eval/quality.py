@@ -257,8 +257,12 @@ def prompt_following(gen: Generator, cfg: QualityConfig, lengths: dict[str, int]
     """
     seeds = cfg.prompt_seeds if seeds is None else seeds
     records, examples = [], {}
-    for li, lab in enumerate(cfg.labels):
+    for lab in cfg.labels:
         length = lengths.get(lab, sk.MAX_FRAMES)
+        # seeded by the label's place among all labels, not in this run's list: ``--labels bye``
+        # generates the full report's bye samples (with its place in the list, other ones: bye
+        # 44 % where the full report's were 69 %)
+        li = ACTION_LABELS.index(lab)
         for pi, prompt in enumerate(USER_PROMPTS[lab]):
             seed = cfg.seed + 1000 * li + pi
             res = gen(prompt, length=length, seed=seed, num_samples=seeds)
