@@ -67,9 +67,9 @@ def main(argv: list[str] | None = None) -> int:
         row: dict = {"cfg_scale": scale, "fid": []}
         for k, seed in enumerate(fid_seeds):
             # the probes once (seed 0's prompt samples); each further caption draw only for FID
-            cfg = QualityConfig(num_samples=args.num_samples, prompt_seeds=args.prompt_seeds if k == 0 else 1,
+            cfg = QualityConfig(num_samples=args.num_samples, prompt_seeds=args.prompt_seeds,
                                 default_length_seeds=0, control_samples=0, seed=seed,
-                                options={"cfg_scale": scale}, **({} if k == 0 else {"labels": ("walk",)}))
+                                options={"cfg_scale": scale}, **({} if k == 0 else {"labels": ()}))
             result, _ = run_quality(pipe, args.data, cfg, evaluator=evaluator, progress=False)
             ev = result["evaluator"]
             row["fid"].append({"seed": seed, "fid": ev["generated"]["fid"], "fid_real": ev["real"]["fid"],
