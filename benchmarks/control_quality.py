@@ -36,6 +36,7 @@ SCENARIOS = {
     "high_kick": None,
     "proud_run": None,              # a run along six sparse pelvis keys (a route walked by the prompt's own kind)
     "tired_walk_to_point": None,    # a walk to one pelvis key
+    "walk_to_chair_sit": None,      # a whole sit keyed, with its preset's guidance overrides
 }
 SETTINGS: dict[str, dict] = {
     # The previous default: from noise, L-BFGS on the keyframe error alone, no polish.
@@ -86,13 +87,14 @@ SETTINGS: dict[str, dict] = {
 }
 
 
-def load_scenario(name: str) -> tuple[str, dict, int | None]:
+def load_scenario(name: str) -> tuple[str, dict, int | None, dict]:
+    """prompt, control, length (None: the control's), the preset file's guidance overrides."""
     spec = SCENARIOS[name]
     if spec is not None:
         prompt, control, seconds = spec
-        return prompt, control, int(round(seconds * 20))
+        return prompt, control, int(round(seconds * 20)), {}
     data = json.loads((EXAMPLES / f"{name}.json").read_text())
-    return data["prompt"], data["control"], None
+    return data["prompt"], data["control"], None, data["settings"].get("overrides", {})
 
 
 def run(checkpoint: str, settings: list[str], scenarios: list[str], seeds: int) -> dict:
@@ -101,9 +103,9 @@ def run(checkpoint: str, settings: list[str], scenarios: list[str], seeds: int) 
     pipe = OmniControlPipeline.from_pretrained(checkpoint)
     rows, trajectories = [], {}
     for sc in scenarios:
-        prompt, control, length = load_scenario(sc)
+        prompt, control, length, own = load_scenario(sc)
         for name in settings:
-            opts = dict(SETTINGS[name])
+            opts = {**own, **SETTINGS[name]}     # the setting's own values win over the preset file's
             preset = opts.pop("preset")
             t0 = time.perf_counter()
             res = pipe.generate(prompt, control=control, length=length, seed=0, num_samples=seeds,

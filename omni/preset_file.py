@@ -3,12 +3,16 @@
     {"name": "pelvis_circle", "title": "Pelvis circle", "description": "...", "category": "official demo",
      "prompt": "a person ...",
      "control": <control JSON, see omni.control> | null,
-     "settings": {"length_seconds": 9.8, "seed": 10, "preset": "default", "num_samples": 1}}
+     "settings": {"length_seconds": 9.8, "seed": 10, "preset": "default", "num_samples": 1,
+                  "overrides": {"guidance_bone_weight": 30.0}}}     # optional generate() options
 
 The studio's gallery (``ui.presets``) shows these files; the CLI takes one wherever it takes a
 control file (``--control`` tells them apart by content, ``--preset-file`` insists on a preset).
 The preset's length is its own (``settings.length_seconds``), so a control without a ``length``
 is checked against it; a control whose ``length`` disagrees with the settings is an error.
+``overrides`` are the guidance a control needs beyond its sampling preset's (a sit's keys: the
+``omni.scene_contacts.CONTACT_GUIDANCE`` a sit contact gets), applied wherever the preset runs;
+command-line flags and the studio's Advanced fields win over them.
 Every error names the file and the field, e.g.
 ``pelvis_circle.json: settings.seed: must be a non-negative integer, got -1``.
 """
@@ -16,18 +20,18 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
 from omni.control import ControlSpec
 from omni.motion.skeleton import FPS, MAX_FRAMES, MIN_FRAMES
 
-__all__ = ["PresetFile", "PRESET_KEYS", "SETTINGS_KEYS", "is_preset_file", "parse_preset_file",
+__all__ = ["PresetFile", "PRESET_KEYS", "SETTINGS_KEYS", "is_preset_file", "parse_overrides", "parse_preset_file",
            "load_preset_file", "load_control_or_preset"]
 
 PRESET_KEYS = ("name", "title", "description", "category", "prompt", "control", "settings")
-SETTINGS_KEYS = ("length_seconds", "seed", "preset", "num_samples")
+SETTINGS_KEYS = ("length_seconds", "seed", "preset", "num_samples", "overrides")
 MAX_PRESET_BYTES = 1 << 20     # the largest gallery file is ~10 kB; a megabyte is no preset
 
 
@@ -44,10 +48,22 @@ class PresetFile:
     num_samples: int
     description: str = ""
     category: str = ""
+    overrides: Mapping[str, float | int] = field(default_factory=dict)   # generate() options
 
     @property
     def length_seconds(self) -> float:
         return self.length / FPS
+
+    def overrides_for(self, preset: str) -> dict[str, float | int]:
+        """The ``overrides`` to run with the sampling ``preset``: all of them, or none when that
+        preset has no field for one (``paper``: the official rule stays the official method)."""
+        from omni.sampling import SAMPLING_PRESETS
+
+        try:
+            SAMPLING_PRESETS[preset].with_overrides(**self.overrides)
+        except (KeyError, ValueError):
+            return {}
+        return dict(self.overrides)
 
 
 def is_preset_file(data: Any) -> bool:
@@ -76,6 +92,26 @@ def _integer(value: Any, where: str, lo: int, hi: int | None = None) -> int:
         bound = f"an integer in {lo}..{hi}" if hi is not None else f"an integer ≥ {lo}"
         raise ValueError(f"{where}: must be {bound}, got {value!r}")
     return value
+
+
+def parse_overrides(overrides: Any, preset: str, where: str = "overrides") -> dict[str, float | int]:
+    """A preset's ``settings.overrides``: ``{generate() guidance or sampling option: number}``,
+    each one accepted by the sampling ``preset`` (one it has no field for does nothing and is an
+    error). ValueError naming the option."""
+    from omni.sampling import SAMPLING_PRESETS
+
+    if not isinstance(overrides, Mapping):
+        raise ValueError(f"{where}: expected an object of generate() options, got {type(overrides).__name__}")
+    out: dict[str, float | int] = {}
+    for key, value in overrides.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ValueError(f"{where}.{key}: must be a number, got {value!r}")
+        try:
+            SAMPLING_PRESETS[preset].with_overrides(**{key: value})
+        except (ValueError, TypeError) as err:
+            raise ValueError(f"{where}.{key}: {err}") from None
+        out[str(key)] = value
+    return out
 
 
 def parse_preset_file(data: Any, where: str = "preset") -> PresetFile:
@@ -110,6 +146,7 @@ def parse_preset_file(data: Any, where: str = "preset") -> PresetFile:
     preset = settings.get("preset", "default")
     if preset not in PRESETS:
         raise ValueError(f"{where}: settings.preset: must be one of {', '.join(PRESETS)}, got {preset!r}")
+    overrides = parse_overrides(settings.get("overrides", {}), preset, f"{where}: settings.overrides")
     control = None
     if data.get("control") is not None:
         try:
@@ -120,7 +157,8 @@ def parse_preset_file(data: Any, where: str = "preset") -> PresetFile:
             raise ValueError(f"{where}: control: {err}") from None
     return PresetFile(name=data["name"], title=data["title"], prompt=data["prompt"], control=control,
                       length=length, seed=seed, preset=preset, num_samples=num,
-                      description=data.get("description", ""), category=data.get("category", ""))
+                      description=data.get("description", ""), category=data.get("category", ""),
+                      overrides=overrides)
 
 
 def load_preset_file(path: str | Path) -> PresetFile:

@@ -33,7 +33,7 @@ import numpy as np
 from omni.motion.skeleton import FPS, JOINT_NAMES, joint_index
 
 __all__ = ["sit_on", "stand_on", "touch", "contact_keyframes", "parse_contacts", "contact_guidance", "hold_frames",
-           "SIT_PELVIS_OFFSET", "SIT_DESCENT_SECONDS", "SIT_START_PELVIS_HEIGHT", "STAND_FOOT_OFFSET", "TOUCH_OFFSET",
+           "SIT_PELVIS_OFFSET", "SIT_DESCENT_SECONDS", "SIT_STAND_KNEE_HEIGHT", "SIT_START_PELVIS_HEIGHT", "STAND_FOOT_OFFSET", "TOUCH_OFFSET",
            "CONTACT_TYPES", "CONTACT_GUIDANCE"]
 
 SIT_PELVIS_OFFSET: float = 0.13
@@ -42,6 +42,10 @@ SIT_KNEE_HALF_WIDTH: float = 0.10  # hip width apart,
 SIT_KNEE_DROP: float = 0.05        # a little below the pelvis
 SIT_FOOT_FORWARD: float = 0.44     # foot joints (toes): ankles under the knees, a foot's length on
 SIT_FOOT_HALF_WIDTH: float = 0.12
+# Standing knees, where the descent's knee keys start: the median knee height over the floor of
+# our real clips (every 5th clip of the built dataset). Unkeyed on the way down, the knees bent
+# into a kneel (0.2 m over the floor a few frames before the seat, the chair preset at seed 10).
+SIT_STAND_KNEE_HEIGHT: float = 0.50
 HIP_OFFSET: tuple[float, float] = (0.07, -0.075)   # hip joints from the pelvis (left, up): real clips' median
 HEAD_ABOVE_PELVIS: float = 0.646   # median head-over-pelvis height of our real clips (upright trunk)
 SIT_LEAN_DEG: float = 10.0         # trunk lean of the seated pose
@@ -139,7 +143,11 @@ def sit_on(scene: Any, x: float, z: float, frames: Sequence[int], facing_deg: fl
     out["pelvis"] += [[f, *_round(pelvis)] for f in frames]
     for name, side in (("left_knee", 1.0), ("right_knee", -1.0)):
         knee = pelvis + SIT_KNEE_FORWARD * fwd + side * SIT_KNEE_HALF_WIDTH * left - [0.0, SIT_KNEE_DROP, 0.0]
-        out[name] = [[f, *_round(knee)] for f in frames]
+        # on the way down the knees keep about their standing height (keyed in height only: where
+        # they go forward follows from the keyed hips and feet and the bones' lengths)
+        stand_y = floor + SIT_STAND_KNEE_HEIGHT
+        out[name] = [[f, None, round(stand_y + _ease((f - (first - descent)) / descent) * (knee[1] - stand_y), 4), None]
+                     for f in path] + [[f, *_round(knee)] for f in frames]
     standing_on = sorted(set(path) | set(frames))
     # The head's height (y only): the trunk leans forward on the way down and sits upright. Our
     # walking prior otherwise keeps the head near standing height over the lowered pelvis

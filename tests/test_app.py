@@ -272,6 +272,17 @@ def test_presets_all_valid() -> None:
     assert all(set(k) == {"frame", "y"} for k in ceiling)         # per-axis: height only
     assert set(presets["lift_box"].control["joints"]) == {"left_wrist", "right_wrist"}
     assert len(presets["inbetween"].control["joints"]) == 6
+    # a preset's guidance overrides fill the Advanced fields they are (in the studio's units)
+    assert presets["walk_to_chair_sit"].knobs == {"guidance_iters_late": "400", "guidance_bone_weight": "30",
+                                                  "guidance_polish_accel": "1"}
+    assert presets["pelvis_circle"].knobs == {}
+    from ui.presets import parse_preset
+
+    chair = json.loads((ROOT / "examples" / "walk_to_chair_sit.json").read_text())
+    for overrides, match in [({"guidance_smooth_frames": 4.0}, "guidance_smooth_frames: not one of the studio's"),
+                             ({"guidance_bone_weight": True}, "guidance_bone_weight: must be a number")]:
+        with pytest.raises(ValueError, match=match):
+            parse_preset({**chair, "settings": {**chair["settings"], "overrides": overrides}}, "chair.json")
 
 
 def test_make_request_validates_every_field() -> None:
@@ -309,7 +320,8 @@ def test_every_knob_changes_the_result() -> None:
         return pipe.generate(req.prompt, **kw).joints
 
     changes = {"cfg_scale": "0.5", "steps": "2", "guidance_iters": "0", "guidance_iters_late": "1",
-               "guidance_tol_cm": "20", "guidance_strength": "1"}
+               "guidance_tol_cm": "20", "guidance_strength": "1", "guidance_bone_weight": "50",
+               "guidance_polish_accel": "20"}
     assert set(changes) == {k.name for k in KNOBS}
     # One preset per guidance rule (default shares fast's L-BFGS): every knob offered there must act.
     rules = {rule_of(p): p for p in reversed(PRESETS)}
@@ -370,6 +382,7 @@ def test_model_note_names_the_model_not_its_path() -> None:
 
 def test_history_show_reload_compare(tmp_path: Path) -> None:
     from ui import history
+    from ui.knobs import KNOBS
     from ui.outputs import OutputStore
     from ui.results import record_views
     from ui.runner import export_result, make_request
@@ -391,7 +404,7 @@ def test_history_show_reload_compare(tmp_path: Path) -> None:
     assert "| var. 1 | var. 2 |" in md and "| keyframes | 1 | 1 |" in md     # a column per variation
     assert kf[0][:5] == [1, "right_wrist", 12, 0.6, "y"]                     # per-keyframe error table
     assert len(files) == 2 * 4 + 3 and all(Path(f).is_file() for f in files)   # GLB BVH MP4 GIF per variation
-    n_inputs = 6 + 6 + 5
+    n_inputs = 6 + len(KNOBS) + 5   # settings, the Advanced fields, the editor views
     reloaded = history.on_reload(records, history.label(records[1]), n_inputs)
     assert reloaded[:5] == ["a person waves", 1.5, 1, 2, "fast"] and reloaded[8] == "2"   # guidance_iters knob
     assert len(reloaded) == n_inputs

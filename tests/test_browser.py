@@ -338,8 +338,15 @@ def test_6_sketcher_range_follows_the_length(page) -> None:
     keys = int(re.search(r"(\d+) keyframes", pg.locator("#omni-sketcher .sk-status").inner_text()).group(1))
     labels = int(pg.locator("#omni-sketcher canvas.sk-top").get_attribute("data-labels"))
     assert keys > 60 and 2 <= labels <= 20, (keys, labels)                 # readable, not 98 labels
+    # the chair preset runs with a sit's guidance: it fills those Advanced fields and says so;
+    # the next preset clears them
+    pg.locator("#preset-walk_to_chair_sit").click()
+    expect(pg.locator("#omni-preset-note")).to_contain_text("bone rigidity near keys 30", timeout=10_000)
+    expect(field(pg, "omni-knob-guidance_bone_weight")).to_have_value("30")
+    expect(field(pg, "omni-knob-guidance_iters_late")).to_have_value("400")
     pg.locator("#preset-kick_point").click()                                # back to 6 s
     expect(pg.locator("#omni-sketcher .sk-end")).to_have_value("119", timeout=10_000)
+    expect(field(pg, "omni-knob-guidance_bone_weight")).to_have_value("")
 
 
 def test_7_plots_and_tables_fit(page) -> None:

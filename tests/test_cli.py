@@ -108,6 +108,38 @@ def test_generate_takes_a_gallery_preset_as_control(tmp_path, capsys):
     assert metrics["settings"]["foot_cleanup"] is False
 
 
+def test_a_preset_files_guidance_overrides_go_with_it(tmp_path, capsys):
+    """The chair preset's sit guidance (settings.overrides) runs with it from the CLI, as in the
+    studio; not with --preset paper (the official rule has no bone term: the note says so)."""
+    from omni.__main__ import main
+
+    chair = ROOT / "examples/walk_to_chair_sit.json"
+    args = ["--random-init", "tiny", "--steps", "2", "--no-video", "--no-glb"]
+    sit = json.loads(chair.read_text())
+    short = tmp_path / "chair.json"      # the first 5 s (the descent and the first seated frames): quicker
+    sit["control"] = {"length": 100, "joints": {n: [r for r in rows if r[0] < 100]
+                                                for n, rows in sit["control"]["joints"].items()}}
+    sit["settings"]["length_seconds"] = 5.0
+    short.write_text(json.dumps(sit))
+    assert main(["generate", "--preset-file", str(short), "--out", str(tmp_path / "a"), *args]) == 0
+    assert "guidance_iters_late 400, guidance_bone_weight 30, guidance_polish_accel 1" in capsys.readouterr().out
+    g = json.loads((tmp_path / "a" / "metrics.json").read_text())["settings"]["guidance"]
+    assert (g["iters_late"], g["bone_weight"], g["polish_accel"]) == (400, 30.0, 1.0)
+    assert main(["generate", "--preset-file", str(short), "--preset", "paper", "--out", str(tmp_path / "b"), *args]) == 0
+    assert "do not apply to paper" in capsys.readouterr().out
+    g = json.loads((tmp_path / "b" / "metrics.json").read_text())["settings"]["guidance"]
+    assert g["rule"] == "official" and g["iters_late"] == 500
+    for overrides, message in [({"guidance_bone_wieght": 3}, "settings.overrides.guidance_bone_wieght: "
+                                                             "guidance_bone_wieght: unknown option"),
+                               ({"guidance_bone_weight": "x"}, "settings.overrides.guidance_bone_weight: must be a number"),
+                               ({"guidance_strength": 2}, "the 'lbfgs' guidance rule does not read scale"),
+                               ([1], "settings.overrides: expected an object")]:
+        short.write_text(json.dumps({**sit, "settings": {**sit["settings"], "overrides": overrides}}))
+        assert main(["generate", "--preset-file", str(short), "--out", str(tmp_path / "c"), *args]) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()
+
+
 def test_preset_file_errors_name_the_file_and_field(tmp_path, capsys):
     from omni.__main__ import main
 

@@ -109,6 +109,15 @@ def test_foot_cleanup_locks_a_sliding_foot_and_keeps_controls(reference_dir: Pat
     pinned, _ = clean_feet(sliding, control_mask=mask)
     assert np.array_equal(pinned[45:55, 10], sliding[45:55, 10])
     assert np.array_equal(pinned[:, :4], sliding[:, :4])  # pelvis and hips never move
+    # a foot keyed every 2nd frame (a held foot, a sit) is held between its keys too: the frames
+    # between are the network's, not pulled towards a lock and back every other frame
+    every_other = np.zeros(sliding.shape, dtype=bool)
+    every_other[40:61:2, 10] = True
+    held_foot, _ = clean_feet(sliding, control_mask=every_other)
+    assert np.array_equal(held_foot[40:61, [4, 7, 10]], sliding[40:61, [4, 7, 10]])
+    lone = np.zeros(sliding.shape, dtype=bool)            # keys 5 frames apart: the lock acts between
+    lone[[40, 46, 52, 58], 10] = True
+    assert not np.array_equal(clean_feet(sliding, control_mask=lone)[0][40:59, 10], sliding[40:59, 10])
     with pytest.raises(ValueError, match="joints"):
         clean_feet(np.zeros((10, 21, 3)))
     assert not detect_contacts(sliding + np.array([0, 2.0, 0]))["left"].any()  # feet in the air: no contact

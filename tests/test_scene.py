@@ -4,6 +4,7 @@ issue's test — the chair preset puts the pelvis on the seat (±3 cm) without t
 the chair."""
 from __future__ import annotations
 
+import importlib.util
 import json
 import shutil
 import subprocess
@@ -18,8 +19,9 @@ from conftest import ROOT
 from omni.export import write_glb
 from omni.scene import Scene
 from omni.motion.skeleton import FPS
-from omni.scene_contacts import (SIT_DESCENT_SECONDS, SIT_PELVIS_OFFSET, STAND_FOOT_OFFSET, SIT_START_PELVIS_HEIGHT, TOUCH_OFFSET,
-                                 contact_keyframes, sit_on, touch)
+from omni.scene_contacts import (CONTACT_GUIDANCE, SIT_DESCENT_SECONDS, SIT_PELVIS_OFFSET, SIT_STAND_KNEE_HEIGHT,
+                                 STAND_FOOT_OFFSET, SIT_START_PELVIS_HEIGHT, TOUCH_OFFSET, contact_keyframes, sit_on,
+                                 touch)
 from omni.scene_library import EXAMPLE_SCENES, SEAT_HEIGHT, _box
 from omni.scene_presets import SCENES_DIR, load_scene_preset, load_scene_presets
 
@@ -127,6 +129,13 @@ def test_surfaces_and_contacts(room):
     heights = np.concatenate([path[:, 2], [SEAT_HEIGHT + SIT_PELVIS_OFFSET]])
     assert (np.diff(heights) <= 0).all() and np.abs(np.diff(heights)).max() * FPS < 0.5      # m/s
     assert [r[0] for r in keys["left_foot"]] == list(range(100 - len(path), 111))           # planted all along
+    # the knees keep their standing height on the way down (keyed in height only; unkeyed, they
+    # bent into a kneel 0.2 m over the floor before the seat), then the seated pose's
+    knee = {r[0]: r for r in keys["left_knee"]}
+    down = [knee[f] for f in path[:, 0].astype(int)]
+    assert all(r[1] is None and r[3] is None for r in down) and knee[100][1] is not None
+    assert down[0][2] == pytest.approx(SIT_STAND_KNEE_HEIGHT)
+    assert min(r[2] for r in down) >= SIT_STAND_KNEE_HEIGHT - 1e-6 and max(r[2] for r in down) <= knee[100][2] + 1e-6
     head, pelvis = ({r[0]: r[2] for r in keys[name]} for name in ("head", "pelvis"))
     assert head[110] - pelvis[110] > head[90] - pelvis[90]                                  # leans in, sits upright
     y_only = sit_on(room, 1.0, 1.2, [30, 40], descent_frames=10)                             # no facing: height only
@@ -224,6 +233,52 @@ def test_chair_preset_sits_on_the_seat_without_entering_the_chair(room):
     assert (sd >= 0).all(), float(sd.min())
     # the body's 3 cm clearance may be grazed (a seated elbow beside the armrest), never used up
     assert all(r["max_depth_m"] < 0.02 for r in res.constraint_report[0]), res.constraint_report[0]
+
+
+def _chair_script():
+    spec = importlib.util.spec_from_file_location("make_chair_preset", ROOT / "scripts" / "make_chair_preset.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_gallery_chair_preset_is_the_scripts_sit():
+    """examples/walk_to_chair_sit.json is what scripts/make_chair_preset.py writes: the official
+    demo's seat point (pelvis at 1.0, 0.58, 1.2 from frame 90) keyed as a whole sit, with a sit's
+    guidance."""
+    from omni.preset_file import load_preset_file
+
+    shipped = json.loads((ROOT / "examples" / "walk_to_chair_sit.json").read_text())
+    assert shipped == json.loads(json.dumps(_chair_script().chair_preset()))
+    preset = load_preset_file(ROOT / "examples" / "walk_to_chair_sit.json")
+    assert preset.overrides == CONTACT_GUIDANCE["sit"] and preset.overrides_for("paper") == {}
+    seated = {k.frame: (k.x, k.y, k.z) for k in preset.control.joints["pelvis"]}
+    assert seated[90] == pytest.approx((1.0, 0.58, 1.2)) and seated[195] == pytest.approx((1.0, 0.58, 1.2))
+    assert {"left_knee", "right_knee", "left_foot", "right_foot", "head"} <= set(preset.control.joints)
+
+
+def test_gallery_chair_preset_sits_down_and_stays_seated():
+    """The shipped model on the gallery's chair preset (as the studio and CLI run it): a person
+    lowering themselves over about a second, knees never down in a kneel, seated to the end with
+    still feet and rigid bones. With the pelvis keys alone it dropped 0.37 m in 4 frames, the
+    knees went to 0.2 m and it stood up again at frame 110."""
+    from omni.motion.skeleton import JOINT_INDEX
+    from omni.pipeline import OmniControlPipeline
+    from omni.preset_file import load_preset_file
+
+    p = load_preset_file(ROOT / "examples" / "walk_to_chair_sit.json")
+    res = OmniControlPipeline.from_pretrained().generate(p.prompt, control=p.control, length=p.length, seed=p.seed,
+                                                       preset=p.preset, foot_cleanup=True, **p.overrides)
+    j, m = res.joints[0], res.metrics[0]
+    y = j[:, 0, 1]
+    np.testing.assert_allclose(j[92:, 0], np.broadcast_to([1.0, 0.58, 1.2], (len(j) - 92, 3)), atol=0.03)
+    down = (np.flatnonzero(y < SIT_START_PELVIS_HEIGHT - 0.05)[0], np.flatnonzero(y < 0.58 + 0.03)[0])
+    assert (down[1] - down[0]) / FPS >= 0.5 and np.diff(y).min() * FPS > -0.7, down
+    knees = j[:, [JOINT_INDEX["left_knee"], JOINT_INDEX["right_knee"]], 1]
+    assert knees.min() > 0.4, knees.min()
+    toes = j[95:, [JOINT_INDEX["left_foot"], JOINT_INDEX["right_foot"]]]
+    assert np.linalg.norm(np.diff(toes, axis=0), axis=-1).max() * FPS < 0.2     # seated feet stay put
+    assert m["bone_length_cv"] < 0.02 and m["max_error_m"] < 0.03, m
 
 
 def test_cli_generate_scene(tmp_path, capsys):

@@ -94,6 +94,12 @@ KNOBS: tuple[Knob, ...] = (
          scale=0.01, needs_control=True, info="early exit once every keyframe is this close"),
     Knob("guidance_strength", "Guidance step size (numerator)", "guidance_strength", 0.01, 200.0, False,
          _rules_reading("guidance_strength"), needs_control=True, info="the official rule's 20 in 20·Σ/V"),
+    Knob("guidance_bone_weight", "Bone rigidity near keys", "guidance_bone_weight", 0.0, 1000.0, False,
+         _rules_reading("guidance_bone_weight"), needs_control=True,
+         info="keeps bones their length where keys pull the body into a new pose (a sit: 30)"),
+    Knob("guidance_polish_accel", "Polish smoothness", "guidance_polish_accel", 0.0, 100.0, False,
+         ("lbfgs",),   # the official rule reads it too, but the paper preset never polishes
+         needs_control=True, info="how smooth the final polish keeps the controlled joints (a sit: 1)"),
 )
 KNOB_BY_NAME: dict[str, Knob] = {k.name: k for k in KNOBS}
 

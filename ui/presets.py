@@ -5,7 +5,11 @@ Preset file::
     {"name": "pelvis_circle", "title": "Pelvis circle", "description": "...",
      "category": "official demo" | "mocap styles", "prompt": "...",
      "control": <control JSON, see omni.control> | null,
-     "settings": {"length_seconds": 9.8, "seed": 10, "preset": "default", "num_samples": 1}}
+     "settings": {"length_seconds": 9.8, "seed": 10, "preset": "default", "num_samples": 1,
+                  "overrides": {"guidance_bone_weight": 30.0}}}   # optional: Advanced fields it sets
+
+``overrides`` (:func:`omni.preset_file.parse_overrides`) must each be one of the studio's Advanced
+fields (``ui.knobs.KNOBS``), which loading the preset fills in, so what it runs with is on screen.
 """
 from __future__ import annotations
 
@@ -14,7 +18,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from omni.preset_file import parse_overrides
 from ui.control_model import parse_control_text, seconds_to_frames
+from ui.knobs import KNOBS
 from ui.runner import MAX_VARIATIONS, PRESETS
 
 EXAMPLES_DIR = Path(__file__).resolve().parents[1] / "examples"
@@ -33,6 +39,7 @@ class Preset:
     seed: int
     preset: str
     num_samples: int
+    knobs: dict[str, str]   # Advanced field name -> its value as typed in the studio (UI units)
 
 
 def parse_preset(obj: Any, where: str = "preset") -> Preset:
@@ -58,12 +65,20 @@ def parse_preset(obj: Any, where: str = "preset") -> Preset:
     seed = s.get("seed", 0)
     if not isinstance(seed, int) or seed < 0:
         raise ValueError(f"{where}.settings.seed: must be a non-negative integer")
+    knobs = {}
+    for key, value in parse_overrides(s.get("overrides", {}), s.get("preset", "default"),
+                                      f"{where}.settings.overrides").items():
+        knob = next((k for k in KNOBS if k.override == key and k.applies_to(s.get("preset", "default"))), None)
+        if knob is None:
+            raise ValueError(f"{where}.settings.overrides.{key}: not one of the studio's Advanced fields")
+        knobs[knob.name] = f"{value / knob.scale:g}"
     category = obj.get("category", "mocap styles")
     if category not in CATEGORIES:
         raise ValueError(f"{where}.category: {category!r} is not one of {', '.join(CATEGORIES)}")
     return Preset(name=str(obj["name"]), title=str(obj["title"]), description=str(obj.get("description", "")),
                   category=category, prompt=str(obj["prompt"]), control=control,
-                  length_seconds=length / 20, seed=seed, preset=s.get("preset", "default"), num_samples=n)
+                  length_seconds=length / 20, seed=seed, preset=s.get("preset", "default"), num_samples=n,
+                  knobs=knobs)
 
 
 def load_presets(folder: Path = EXAMPLES_DIR) -> list[Preset]:

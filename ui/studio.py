@@ -28,7 +28,7 @@ from ui.control_model import table_to_control, validation_report
 from ui.editor import Editor
 from ui.errors import note_user_error, user_error
 from ui.handlers import api_generate, cancel_ui, generate_ui
-from ui.knobs import KNOBS, PRESETS, preset_summary
+from ui.knobs import KNOB_BY_NAME, KNOBS, PRESETS, preset_summary
 from ui.lifecycle import Engine
 from ui.outputs import OutputStore
 from ui.presets import CATEGORIES, Preset, load_presets
@@ -197,8 +197,10 @@ def _wire_prompt(pc: PromptCell, editor: Editor, settings_outputs: list[Any]) ->
         frames = round(p.length_seconds * FPS)
         views = ed_mod.sync_views(p.control, frames)
         note = f"**Preset “{p.title}”** — {p.description}" if p.description else f"**Preset “{p.title}”**"
+        if p.knobs:
+            note += " (Advanced: " + ", ".join(f"{KNOB_BY_NAME[k].label.lower()} {v}" for k, v in p.knobs.items()) + ")"
         return [note, p.prompt, p.length_seconds, p.seed, p.num_samples, p.preset, gr.skip(),
-                *[gr.update(value="") for _ in KNOBS], *views]
+                *[gr.update(value=p.knobs.get(k.name, "")) for k in KNOBS], *views]
 
     for button, p in pc.buttons:
         button.click(partial(load_preset, p), None, [pc.note, *settings_outputs], **quick)

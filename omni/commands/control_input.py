@@ -4,12 +4,14 @@ by content) or ``--preset-file FILE`` (a preset only), merged with the command l
 A preset file brings a prompt, a control and settings (length, seed, sampling preset, number of
 samples); anything given on the command line wins, e.g.
 ``--control examples/pelvis_circle.json --num-samples 2`` keeps the preset's prompt, control,
-length, seed and sampling preset and makes two samples.
+length, seed and sampling preset and makes two samples. The preset's guidance ``overrides`` (a
+sit's) go with it unless ``--preset`` names a sampling preset that does not take them (``paper``:
+the official rule stays the official method), as a scene preset's contacts' guidance does.
 """
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from omni.control import ControlSpec
@@ -31,6 +33,7 @@ class GenerationInputs:
     preset: str
     num_samples: int
     preset_file: PresetFile | None = None
+    overrides: dict = field(default_factory=dict)   # generate() options from the preset file
 
     def describe(self) -> str:
         """One line saying where the inputs came from (printed by the CLI)."""
@@ -38,8 +41,11 @@ class GenerationInputs:
             return ""
         p = self.preset_file
         keys = 0 if self.control is None else self.control.num_keyframes
+        extra = "".join(f", {k} {v:g}" for k, v in self.overrides.items())
+        dropped = (f" (its {', '.join(p.overrides)} do not apply to {self.preset})"
+                   if p.overrides and not self.overrides else "")
         return (f"preset file {p.name!r}: {keys} keyframes, {self.length} frames, seed {self.seed}, "
-                f"preset {self.preset}, {self.num_samples} sample(s)")
+                f"preset {self.preset}, {self.num_samples} sample(s){extra}{dropped}")
 
 
 def add_control_arguments(parser: argparse.ArgumentParser) -> None:
@@ -94,5 +100,6 @@ def resolve_inputs(args: argparse.Namespace) -> GenerationInputs:
             return value
         return getattr(preset, name) if preset is not None else DEFAULTS[name]
 
+    overrides = preset.overrides_for(pick("preset")) if preset is not None else {}
     return GenerationInputs(text=text, control=control, length=length, seed=pick("seed"), preset=pick("preset"),
-                            num_samples=pick("num_samples"), preset_file=preset)
+                            num_samples=pick("num_samples"), preset_file=preset, overrides=overrides)

@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     if inputs.preset_file is not None:
         print(inputs.describe())
     pipe = load_pipeline(args)
-    overrides = {"foot_cleanup": args.foot_cleanup}
+    overrides = {**inputs.overrides, "foot_cleanup": args.foot_cleanup}
     if args.cfg_scale is not None:
         overrides["cfg_scale"] = args.cfg_scale
     with denoising_progress() as progress:

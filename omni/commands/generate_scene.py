@@ -61,6 +61,8 @@ def run(args: argparse.Namespace) -> int:
             kwargs.setdefault("seed", gallery.seed)
             kwargs.setdefault("preset", gallery.preset)
             kwargs.setdefault("length", gallery.length)
+            for key, value in gallery.overrides_for(kwargs["preset"]).items():
+                kwargs.setdefault(key, value)
         text = args.text if args.text is not None else (gallery.prompt if gallery is not None else None)
         if text is None:
             raise ValueError("--text: required with --scene (or a preset file as --control)")

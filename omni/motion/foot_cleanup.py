@@ -92,6 +92,15 @@ def _segments(flags: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(edges[::2], edges[1::2]))
 
 
+def _close_gaps(flags: np.ndarray, longest: int) -> np.ndarray:
+    """``flags (T,)`` with runs of False of at most ``longest`` frames between two Trues set True."""
+    out = flags.copy()
+    for a, b in _segments(~flags):
+        if 0 < a and b < len(flags) and b - a <= longest:
+            out[a:b] = True
+    return out
+
+
 def detect_contacts(joints: np.ndarray, features: np.ndarray | None = None,
                     config: FootCleanupConfig = FootCleanupConfig(), fps: int = sk.FPS) -> dict[str, np.ndarray]:
     """``joints (T, 22, 3)`` metres (+ optional un-normalised ``features (T, 263)``) →
@@ -111,9 +120,7 @@ def detect_contacts(joints: np.ndarray, features: np.ndarray | None = None,
             flags = (said & low_slow) | sure
         else:
             flags = sure
-        for a, b in _segments(~flags):  # close 1-2 frame gaps between contacts
-            if 0 < a and b < t and b - a <= 2:
-                flags[a:b] = True
+        flags = _close_gaps(flags, 2)   # 1-2 frame gaps between contacts
         for a, b in _segments(flags):
             if b - a < config.min_frames:
                 flags[a:b] = False
@@ -318,9 +325,13 @@ def clean_feet(joints: np.ndarray, features: np.ndarray | None = None, control_m
             floor = start[1] + phase * (end[1] - start[1])
             clear = floor + min(SWING_LIFT_SHARE * travel, SWING_LIFT_MAX_M) * np.sin(np.pi * phase)
             offset[b:a, 1] += np.maximum(clear - (joints[b:a, toe, 1] + offset[b:a, 1]), 0.0)
-        if control_mask is not None:  # never move a leg the user pinned, fade out before it
-            pinned = control_mask[:, [knee, ankle, toe]].any((-1, -2))
-            offset *= (1.0 - _ramp_weights(pinned, config.blend_frames))[:, None]
+        # never move a leg the user pinned, fade out before it; a leg keyed every few frames
+        # (a held foot, a sit's knees) is pinned between its keys too: a lock on the frames
+        # between would pull the foot off its keys and back every other frame (measured: a
+        # sit's feet keyed every 2nd frame jittered 3.3 cm a frame while seated)
+        pinned = (np.zeros(t, dtype=bool) if control_mask is None
+                  else _close_gaps(control_mask[:, [knee, ankle, toe]].any((-1, -2)), config.blend_frames))
+        offset *= (1.0 - _ramp_weights(pinned, config.blend_frames))[:, None]
         thigh, shin = TARGET_BONE_LENGTHS[knee], TARGET_BONE_LENGTHS[ankle]
         # A lock the hip cannot reach gives way: the ankle comes back onto the leg's reach (the
         # foot slides a little) instead of the shin stretching (measured: locks beyond reach
@@ -329,7 +340,7 @@ def clean_feet(joints: np.ndarray, features: np.ndarray | None = None, control_m
         reach = joints[:, ankle] + offset - joints[:, hip]
         dist = np.linalg.norm(reach, axis=-1, keepdims=True)
         limit = REACH_SHARE * (thigh + shin)
-        free = np.ones(t, dtype=bool) if control_mask is None else ~control_mask[:, [knee, ankle, toe]].any((-1, -2))
+        free = ~pinned
         offset = offset + np.where((dist > limit) & free[:, None], reach * (limit / np.maximum(dist, 1e-9) - 1.0), 0.0)
         moved = np.abs(offset).sum(-1) > 0
         new_ankle = joints[:, ankle] + offset
