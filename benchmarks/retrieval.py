@@ -11,6 +11,8 @@ diversity (mean pairwise distance between the samples of one prompt), and *novel
 per-joint distance between a sample and the bank clip window it started from (0 = a replay) —
 a retrieval start must make new motion, not copy the bank. Plus seconds per sample.
 ``--lowpass-off s`` adds ``retrieval@s, low-pass off``: the preset without its polish low-pass;
+``--gait-legs-off s`` adds ``retrieval@s, gait legs off``: walks and runs remade by the network
+instead of keeping their start's legs;
 ``--samplers ddim20,…`` adds ``retrieval@s, DDIM 20`` rows (at ``--sampler-strengths``): the preset
 with another sampler / step count.
 
@@ -114,6 +116,8 @@ def run(args: argparse.Namespace) -> dict:
     if args.lowpass_off is not None:
         settings.append((f"retrieval@{args.lowpass_off}, low-pass off", args.lowpass_off,
                          {"guidance_polish_lowpass_hz": None}))
+    if args.gait_legs_off is not None:
+        settings.append((f"retrieval@{args.gait_legs_off}, gait legs off", args.gait_legs_off, {"gait_legs": False}))
     for spec in filter(None, args.samplers.split(",")):
         sampler, steps = parse_sampler(spec)
         for s in args.sampler_strengths.split(","):
@@ -189,6 +193,8 @@ def main() -> None:
     ap.add_argument("--strengths", default="0.3,0.5,0.7")
     ap.add_argument("--lowpass-off", type=float, default=None, metavar="S",
                     help="also retrieval@S with the preset's polish low-pass switched off")
+    ap.add_argument("--gait-legs-off", type=float, default=None, metavar="S",
+                    help="also run retrieval@S with gait_legs off (the network's own legs for walks and runs)")
     ap.add_argument("--samplers", default="", metavar="LIST",
                     help="also rows with these samplers (e.g. ddim20,ddpm20) instead of the preset's")
     ap.add_argument("--sampler-strengths", default="0.5", help="the strengths of the --samplers rows")

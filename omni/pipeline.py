@@ -311,7 +311,8 @@ class OmniControlPipeline:
                     "eta": config.eta, "realism": config.realism, "foot_cleanup": bool(cleanup),
                     "init": init, "init_strength": float(config.init_strength), "init_fit": config.init_fit,
                     "route_legs": config.route_legs and init == "retrieval",
-                    "still_legs": config.still_legs and init == "retrieval"}
+                    "still_legs": config.still_legs and init == "retrieval",
+                    "gait_legs": config.gait_legs and init == "retrieval"}
         return spec, n, settings, config.guidance
 
     # ------------------------------------------------------------------ generate
@@ -535,6 +536,7 @@ class OmniControlPipeline:
         ``seed + i`` (as :func:`sample_generators`)."""
         from omni.eval.smoothness import feet_travel
         from omni.motion.representation import joints_to_features
+        from omni.retrieval import is_gait
 
         bank = self.retrieval_bank
         pooled = self.text_encoder.encode([text])[0] if text.strip() else torch.zeros(self.config.text_dim)
@@ -551,7 +553,7 @@ class OmniControlPipeline:
                            "kind": bank.kind_of(pick.clip, pick.mirror), "score": round(pick.score, 4),
                            **pick.fit, "window": how,
                            "walked": pick.path is not None, "borrowed": pick.borrowed,
-                           "stands": bool(feet_travel(window)[0] <= STILL_FEET_M)})
+                           "stands": bool(feet_travel(window)[0] <= STILL_FEET_M), "gait": is_gait(window)})
         return out.to(self.device), report
 
     @staticmethod
@@ -577,16 +579,23 @@ class OmniControlPipeline:
         start stands in place (report ``stands``: feet within ``STILL_FEET_M``) keeps them too.
         At low noise the network passes part of its input's noise through (benchmarks/
         denoise_floor.py): a standing person's knees and feet came out trembling by millimetres
-        and creeping over the floor. Measured side by side (benchmarks/still_legs.py, the 9
+        and creeping over the floor. Measured side by side (benchmarks/kept_legs.py --legs still, the 9
         standing labels x 4 user prompts x 2 seeds, starts held rather than looped): the legs'
         acceleration 1.22 -> 0.22 m/s² (real 0.15), the feet's creep 14.8 -> 0.9 cm (real 0.8), the
         probes 85 -> 83 % (one wave_both sample); the whole body's acceleration over real 1.77 ->
         1.42, what is left being the network's own arms and torso (a wave's arms, weaker than
         real, then show: wave_both 0.94 -> 0.72).
+
+        Stepping legs (``gait_legs``): a sample with no control whose start travels (report
+        ``gait``: :func:`omni.retrieval.is_gait`) keeps them too. Remade from the half-noised
+        start, the network evened out the stride's root speed, so the stance foot slid: "a person
+        sprinting hard" skated on 69 % of its frames with the feet changing sides 0.2 times a
+        second, the real sprint it started from 3 % and 3.4 (benchmarks/kept_legs.py --legs gait).
         """
         if init_x0 is None or report is None:
             return None
-        kept = [bool((settings["route_legs"] and r["walked"]) or (settings["still_legs"] and not c and r["stands"]))
+        kept = [bool((settings["route_legs"] and r["walked"]) or (settings["still_legs"] and not c and r["stands"])
+                     or (settings.get("gait_legs") and not c and r.get("gait")))
                 for r, c in zip(report, controlled)]
         for r, k in zip(report, kept):
             r["legs_kept"] = k

@@ -42,10 +42,10 @@ OVERRIDES: dict[str, str | None] = {
     "guidance_fill_gaps": "fill_gaps", "guidance_warm_start": "warm_start",
     "guidance_root_height_scale": "root_height_scale",
     "realism": None, "foot_cleanup": None, "init": None, "init_strength": None, "init_fit": None,
-    "route_legs": None, "still_legs": None,
+    "route_legs": None, "still_legs": None, "gait_legs": None,
 }
 _OWN = ("cfg_scale", "sampler", "eta", "realism", "init", "init_strength", "init_fit", "route_legs",
-        "still_legs")   # SamplingConfig fields
+        "still_legs", "gait_legs")   # SamplingConfig fields
 
 
 def _number(value: Any, name: str) -> float:
@@ -73,6 +73,11 @@ class SamplingConfig:
     # most omni.pipeline.STILL_FEET_M) keeps the start's legs the same way: a standing person's
     # legs are still, the network's tremble by millimetres
     still_legs: bool = True
+    # retrieval / auto: a sample with no control whose start is a gait (its pelvis faster than
+    # omni.retrieval.GAIT_SPEED_M_S: a walk, a run) keeps the start's legs and root the same way:
+    # remade from the half-noised start, the network's stance feet slid (a sprint's skating 0.03
+    # -> 0.69, its feet alternating 3.4 -> 0.2 times a second)
+    gait_legs: bool = True
     realism: bool = True                # False: the network sees no hint (spatial guidance still acts)
 
     def __post_init__(self) -> None:
@@ -105,6 +110,10 @@ class SamplingConfig:
             raise ValueError(f"still_legs: must be True or False, got {self.still_legs!r}")
         if self.init == "noise" and not self.still_legs:
             raise ValueError("still_legs: only a retrieval start reads it (init is 'noise')")
+        if not isinstance(self.gait_legs, bool):
+            raise ValueError(f"gait_legs: must be True or False, got {self.gait_legs!r}")
+        if self.init == "noise" and not self.gait_legs:
+            raise ValueError("gait_legs: only a retrieval start reads it (init is 'noise')")
         if not isinstance(self.realism, bool):
             raise ValueError(f"realism: must be True or False, got {self.realism!r}")
         if self.guidance is not None and not isinstance(self.guidance, RuleGuidance):
@@ -134,6 +143,8 @@ class SamplingConfig:
             own["route_legs"] = True
         if own.get("init") == "noise" and "still_legs" not in own:
             own["still_legs"] = True
+        if own.get("init") == "noise" and "gait_legs" not in own:
+            own["gait_legs"] = True
         guidance = self.guidance
         if "guidance" in overrides:
             guidance = _guidance(overrides["guidance"])
@@ -148,7 +159,7 @@ class SamplingConfig:
     def to_dict(self) -> dict[str, Any]:
         return {"steps": self.steps, "sampler": self.sampler, "cfg_scale": self.cfg_scale, "eta": self.eta,
                 "init": self.init, "init_strength": self.init_strength, "init_fit": self.init_fit,
-                "route_legs": self.route_legs, "still_legs": self.still_legs,
+                "route_legs": self.route_legs, "still_legs": self.still_legs, "gait_legs": self.gait_legs,
                 "realism": self.realism,
                 "guidance": None if self.guidance is None else self.guidance.to_dict()}
 

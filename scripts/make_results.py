@@ -188,26 +188,35 @@ def sweep_section(d: dict) -> list[str]:
     return out + [""]
 
 
-def still_legs_section(d: dict) -> list[str]:
-    out = ["## Standing prompts: the start's still legs or the network's", "",
-           f"`.venv/bin/python benchmarks/still_legs.py --checkpoint omni/weights/default --seeds {d['seeds']} "
-           "--out docs/results/still_legs.json` — the labels whose real clips stand in place, "
+def kept_legs_section(d: dict) -> list[str]:
+    """benchmarks/kept_legs.py: standing (``still_legs``) or gait (``gait_legs``) labels, the
+    start's legs kept or the network's."""
+    still = d["legs"] == "still"
+    title = ("## Standing prompts: the start's still legs or the network's" if still else
+             "## Walking and running prompts: the start's stepping legs or the network's")
+    what = ("the labels whose real clips stand in place" if still else "the gait labels (walks, runs, turns)")
+    out = [title, "", f"`.venv/bin/python {d['command'].removeprefix('python ')}` — {what}, "
            f"{d['prompts_per_label']} user prompts × {d['seeds']} seeds each, no control, preset `{d['preset']}`; "
-           "`still_legs` off → on (the default). *accel ratio*: the whole body's mean joint acceleration over "
-           "the real clips' (1 = real); *legs*: the knees', ankles' and feet's (m/s²); *feet creep*: how far "
-           "a foot joint gets from where it starts (m).", "",
-           *_header("label", "probes passed", "accel ratio", "legs m/s² (real)", "feet creep m (real)")]
+           f"`{d['option']}` off → on (the default). *accel ratio*: the whole body's mean joint acceleration over "
+           "the real clips' (1 = real); *legs*: the knees', ankles' and feet's (m/s²); "
+           + ("*feet creep*: how far a foot joint gets from where it starts (m); " if still else
+              "*skating*: the official ratio; *foot alt./s*: how often the supporting foot changes sides; ")
+           + "*from start*: the mean joint distance from the bank clip the sample started from (m; 0 = a replay).", ""]
+    cols = (("feet_creep_m", "feet creep m", 3),) if still else (("skating", "skating", 3),
+                                                                   ("alternations_per_s", "foot alt./s", 2))
+    out += _header("label", "probes passed", "accel ratio", "legs m/s² (real)", *[c[1] + " (real)" for c in cols],
+                   "from start m")
+
+    def cells(a: dict, b: dict, real: dict) -> str:
+        return " | ".join([f"{_f(a['probe_pass'], 2)} → {_f(b['probe_pass'], 2)}",
+                           f"{_f(a['accel_ratio'], 2)} → {_f(b['accel_ratio'], 2)}",
+                           f"{_f(a['legs_accel_m_s2'], 2)} → {_f(b['legs_accel_m_s2'], 2)} ({_f(real['legs_accel_m_s2'], 2)})",
+                           *[f"{_f(a[k], n)} → {_f(b[k], n)} ({_f(real[k], n)})" for k, _, n in cols],
+                           f"{_f(a['from_start_m'], 3)} → {_f(b['from_start_m'], 3)}"])
     for lab, r in d["labels"].items():
-        a, b, real = r["network_legs"], r["still_legs"], r["real"]
-        out.append(f"| {lab} | {_f(a['probe_pass'], 2)} → {_f(b['probe_pass'], 2)} | {_f(a['accel_ratio'], 2)} → "
-                   f"{_f(b['accel_ratio'], 2)} | {_f(a['legs_accel_m_s2'], 2)} → {_f(b['legs_accel_m_s2'], 2)} "
-                   f"({_f(real['legs_accel_m_s2'], 2)}) | {_f(a['feet_creep_m'], 3)} → {_f(b['feet_creep_m'], 3)} "
-                   f"({_f(real['feet_creep_m'], 3)}) |")
-    a, b, real = d["mean"]["network_legs"], d["mean"]["still_legs"], d["mean"]["real"]
-    out.append(f"| **mean** | {_f(a['probe_pass'], 2)} → {_f(b['probe_pass'], 2)} | {_f(a['accel_ratio'], 2)} → "
-               f"{_f(b['accel_ratio'], 2)} | {_f(a['legs_accel_m_s2'], 2)} → {_f(b['legs_accel_m_s2'], 2)} "
-               f"({_f(real['legs_accel_m_s2'], 2)}) | {_f(a['feet_creep_m'], 3)} → {_f(b['feet_creep_m'], 3)} "
-               f"({_f(real['feet_creep_m'], 3)}) |")
+        out.append(f"| {lab} | {cells(r['network_legs'], r['kept_legs'], r['real'])} |")
+    m = d["mean"]
+    out.append(f"| **mean** | {cells(m['network_legs'], m['kept_legs'], m['real'])} |")
     return out + [""]
 
 
@@ -342,7 +351,8 @@ def main() -> None:
     missing = []
     for name, fn in (("bench_sampling.json", speed_section), ("control_quality.json", control_section),
                      ("retrieval.json", retrieval_section), ("training_curve.json", curve_section),
-                     ("denoise_floor.json", floor_section), ("still_legs.json", still_legs_section),
+                     ("denoise_floor.json", floor_section), ("still_legs.json", kept_legs_section),
+                     ("gait_legs.json", kept_legs_section),
                      ("cfg_scale.json", cfg_section),
                      ("sampler_sweep.json", sweep_section),
                      ("benchmarks/results/load.json", load_section),

@@ -156,6 +156,27 @@ def test_a_standing_prompt_keeps_its_start_s_still_legs(pipe):
     assert not keyed.settings["retrieved"][0]["legs_kept"]
 
 
+def test_a_walking_prompt_keeps_its_start_s_stepping_legs(pipe):
+    """No control and a start that travels: the start's legs and root are kept, so a sprint
+    steps as the real sprint it started from (stance feet still, feet changing sides) instead of
+    the network's glide; a control, or a start that stands, leaves this to the other rules."""
+    from omni.eval.realism import contact_alternations_per_s
+
+    prompt = "a person sprinting hard"
+    ran = pipe.generate(prompt, length=120, seed=0, preset="default")
+    slid = pipe.generate(prompt, length=120, seed=0, preset="default", gait_legs=False)
+    used = ran.settings["retrieved"][0]
+    assert used["gait"] and used["legs_kept"] and not slid.settings["retrieved"][0]["legs_kept"]
+    assert ran.settings["gait_legs"] and not slid.settings["gait_legs"]
+    assert ran.metrics[0]["foot_skating_ratio"] < 0.15 < 0.3 < slid.metrics[0]["foot_skating_ratio"]
+    assert contact_alternations_per_s(ran.joints[0]) > 2.0 > contact_alternations_per_s(slid.joints[0]) + 1.0
+    wave = pipe.generate("a man waves with his right hand", length=120, seed=0, preset="default")
+    assert not wave.settings["retrieved"][0]["gait"]
+    keyed = pipe.generate(prompt, length=120, seed=0, preset="default",
+                          control={"length": 120, "joints": {"right_wrist": [[60, 0.0, 1.2, 3.0]]}})
+    assert not keyed.settings["retrieved"][0]["legs_kept"]
+
+
 def test_a_styled_kind_is_not_handed_to_another_kind(pipe):
     """Every bow in the shipped bank is a styled take (its plain bow is a test take): an unstyled
     bow prompt still starts from a bow, not from the best plain clip of another kind (it started

@@ -64,6 +64,8 @@ def test_a_config_refuses_what_its_rule_ignores() -> None:
         ({"warp": 1}, "warp: unknown option"),
         ({"init": "noise", "still_legs": False}, "still_legs: only a retrieval start reads it"),
         ({"still_legs": 1}, "still_legs: must be True or False"),
+        ({"init": "noise", "gait_legs": False}, "gait_legs: only a retrieval start reads it"),
+        ({"gait_legs": "yes"}, "gait_legs: must be True or False"),
     ]:
         with pytest.raises(ValueError, match=message):
             default.with_overrides(**overrides)
