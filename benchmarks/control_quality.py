@@ -55,8 +55,10 @@ SETTINGS: dict[str, dict] = {
     # Today's default preset (smooth, rigid correction).
     "default": {"preset": "default"},
     "fast": {"preset": "fast"},
-    # Retrieval-start strength (default 0.5) and the pure-noise start with today's guidance.
+    # Retrieval-start strength of a controlled sample (default 0.5) and the pure-noise start with
+    # today's guidance.
     "default_strength0.3": {"preset": "default", "init_strength": 0.3},
+    "default_strength0.2": {"preset": "default", "init_strength": 0.2},   # free samples' strength
     "default_noise": {"preset": "default", "init": "noise"},
     # A route walked by a real walk keeps its legs (route_legs, default) or not; guidance
     # keeping planted feet planted (contact_weight, off by default).

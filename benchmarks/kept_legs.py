@@ -110,13 +110,14 @@ def main(argv: list[str] | None = None) -> int:
                          "accel_ratio": m["accel_m_s2"] / row["real"]["accel_m_s2"]}
         rows[lab] = row
         k, n, real = row["kept_legs"], row["network_legs"], row["real"]
-        print(f"{lab}: " + ", ".join(f"{key} {n[key]:.3f} -> {k[key]:.3f}" + (f" (real {real[key]:.3f})" if key in real else "")
-                                     for key in KEYS), flush=True)
+        print(f"{lab}: " + ", ".join(f"{key} {n[key]:.3f} -> {k[key]:.3f}"
+                                     + (f" (real {real[key]:.3f})" if key in real else "") for key in KEYS), flush=True)
     total = {name: {key: float(np.mean([r[name][key] for r in rows.values()])) for key in KEYS}
              for name in ("kept_legs", "network_legs")}
     total["real"] = {key: float(np.mean([r["real"][key] for r in rows.values()])) for key in REAL_KEYS}
     out = {"command": "python benchmarks/kept_legs.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-           "legs": args.legs, "option": option, "checkpoint": args.checkpoint, "preset": args.preset, "seeds": args.seeds,
+           "legs": args.legs, "option": option, "checkpoint": args.checkpoint, "preset": args.preset,
+           "seeds": args.seeds,
            "prompts_per_label": len(next(iter(USER_PROMPTS.values()))), "labels": rows, "mean": total,
            "seconds": round(time.perf_counter() - t0, 1)}
     if args.out:

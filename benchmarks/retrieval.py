@@ -130,7 +130,7 @@ def run(args: argparse.Namespace) -> dict:
             recs = []
             for prompt in USER_PROMPTS[lab][: args.prompts]:
                 t0 = time.perf_counter()
-                opts = {"init": "noise"} if strength is None else {"init": "retrieval", "init_strength": strength}
+                opts = {"init": "noise"} if strength is None else {"init": "retrieval", "free_init_strength": strength}
                 opts.update(extra)
                 res = pipe.generate(prompt, length=length, seed=args.seed, num_samples=args.seeds,
                                     preset=args.preset, **opts)
@@ -190,14 +190,15 @@ def main() -> None:
     ap.add_argument("--checkpoint", default="omni/weights/default")
     ap.add_argument("--data", type=Path, default=Path("data/omni_mocap"))
     ap.add_argument("--labels", default=DEFAULT_LABELS)
-    ap.add_argument("--strengths", default="0.3,0.5,0.7")
+    ap.add_argument("--strengths", default="0.2,0.3,0.5,0.7",
+                    help="free_init_strength values (the prompts have no control)")
     ap.add_argument("--lowpass-off", type=float, default=None, metavar="S",
                     help="also retrieval@S with the preset's polish low-pass switched off")
     ap.add_argument("--gait-legs-off", type=float, default=None, metavar="S",
                     help="also run retrieval@S with gait_legs off (the network's own legs for walks and runs)")
     ap.add_argument("--samplers", default="", metavar="LIST",
                     help="also rows with these samplers (e.g. ddim20,ddpm20) instead of the preset's")
-    ap.add_argument("--sampler-strengths", default="0.5", help="the strengths of the --samplers rows")
+    ap.add_argument("--sampler-strengths", default="0.2", help="the strengths of the --samplers rows")
     ap.add_argument("--preset", default="default")
     ap.add_argument("--prompts", type=int, default=2, help="user prompts per label")
     ap.add_argument("--seeds", type=int, default=2, help="samples per prompt")

@@ -16,7 +16,8 @@ would ignore:
 
 Start (``init=``): ``noise`` is the paper's pure Gaussian noise; ``retrieval`` starts from the
 real bank clip that best matches the prompt, noised to ``init_strength`` of the steps
-(:mod:`omni.retrieval`); ``auto`` is retrieval when the checkpoint ships a bank, else noise.
+(``free_init_strength`` without any control; :mod:`omni.retrieval`); ``auto`` is retrieval when
+the checkpoint ships a bank, else noise.
 
 Length precedence: an explicit ``length=`` argument, else the control's ``"length"``, else 196;
 an explicit length that differs from the control's own raises ``ValueError``.
@@ -309,7 +310,8 @@ class OmniControlPipeline:
                              "(python -m omni build-bank --checkpoint DIR --data DIR)")
         settings = {"sampler": config.sampler, "steps": config.steps, "cfg_scale": config.cfg_scale,
                     "eta": config.eta, "realism": config.realism, "foot_cleanup": bool(cleanup),
-                    "init": init, "init_strength": float(config.init_strength), "init_fit": config.init_fit,
+                    "init": init, "init_strength": float(config.init_strength),
+                    "free_init_strength": float(config.free_init_strength), "init_fit": config.init_fit,
                     "route_legs": config.route_legs and init == "retrieval",
                     "still_legs": config.still_legs and init == "retrieval",
                     "gait_legs": config.gait_legs and init == "retrieval"}
@@ -388,8 +390,7 @@ class OmniControlPipeline:
         if settings["init"] == "retrieval":
             fit = (target_np, mask_np) if settings["init_fit"] else (None, None)
             init_x0, init_report = self.retrieval_init(text, n, nb, int(seed), frames, *fit)
-            start = max(0, min(diffusion.num_timesteps - 1,
-                               int(round(settings["init_strength"] * diffusion.num_timesteps)) - 1))
+            start = self._start_step(settings, diffusion, controlled=bool(mask_np.any()) or extra is not None)
         known = self._kept_legs(init_x0, init_report, [n] * nb, settings,
                                 [bool(mask_np.any()) or extra is not None] * nb)
         try:
@@ -509,8 +510,8 @@ class OmniControlPipeline:
                                          mask[i, :n].cpu().numpy() if fit else None)
                      for i, (text, n) in enumerate(zip(texts, lens.tolist()))]
             init_x0 = torch.cat([x for x, _ in picks])
-            start = max(0, min(diffusion.num_timesteps - 1,
-                               int(round(settings["init_strength"] * diffusion.num_timesteps)) - 1))
+            # one start for the batch: a batch with any control starts at the control's strength
+            start = self._start_step(settings, diffusion, controlled=bool(mask.any()))
             known = self._kept_legs(init_x0, [r[0] for _, r in picks], lens.tolist(), settings,
                                     mask.flatten(1).any(1).tolist())
         guide_fn = (guide.guide_fn(guide.targets_from_hint(hint, mask), mask, _walked(known))
@@ -557,6 +558,14 @@ class OmniControlPipeline:
         return out.to(self.device), report
 
     @staticmethod
+    def _start_step(settings: dict[str, Any], diffusion: Any, controlled: bool) -> int:
+        """The step a retrieval start is noised to: ``init_strength`` of the steps with a control,
+        ``free_init_strength`` without one (recorded as ``settings["init_strength_used"]``)."""
+        strength = settings["init_strength"] if controlled else settings["free_init_strength"]
+        settings["init_strength_used"] = strength
+        return max(0, min(diffusion.num_timesteps - 1, int(round(strength * diffusion.num_timesteps)) - 1))
+
+    @staticmethod
     def _kept_legs(init_x0: torch.Tensor | None, report: list[dict[str, Any]] | None, lengths: list[int],
                    settings: dict[str, Any], controlled: list[bool]) -> tuple[torch.Tensor, torch.Tensor] | None:
         """``sample(known=…)`` for the samples that keep their start's legs and root
@@ -588,14 +597,14 @@ class OmniControlPipeline:
 
         Stepping legs (``gait_legs``): a sample with no control whose start travels (report
         ``gait``: :func:`omni.retrieval.is_gait`) keeps them too. Remade from the half-noised
-        start, the network evened out the stride's root speed, so the stance foot slid: "a person
+        start (init_strength 0.5), the network evened out the stride's root speed, so the stance foot slid: "a person
         sprinting hard" skated on 69 % of its frames with the feet changing sides 0.2 times a
         second, the real sprint it started from 3 % and 3.4 (benchmarks/kept_legs.py --legs gait).
         """
         if init_x0 is None or report is None:
             return None
         kept = [bool((settings["route_legs"] and r["walked"]) or (settings["still_legs"] and not c and r["stands"])
-                     or (settings.get("gait_legs") and not c and r.get("gait")))
+                     or (settings["gait_legs"] and not c and r["gait"]))
                 for r, c in zip(report, controlled)]
         for r, k in zip(report, kept):
             r["legs_kept"] = k

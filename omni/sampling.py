@@ -22,11 +22,18 @@ from typing import Any, Literal
 
 from omni.guidance import GUIDANCE_PRESETS, RuleGuidance, make_guidance
 
-__all__ = ["SamplingConfig", "SAMPLING_PRESETS", "OVERRIDES", "SAMPLERS", "INITS", "DEFAULT_INIT_STRENGTH"]
+__all__ = ["SamplingConfig", "SAMPLING_PRESETS", "OVERRIDES", "SAMPLERS", "INITS", "DEFAULT_INIT_STRENGTH",
+           "DEFAULT_FREE_INIT_STRENGTH"]
 
 SAMPLERS = ("ddpm", "ddim")
 INITS = ("noise", "retrieval", "auto")   # auto: retrieval when the model ships a bank, else noise
 DEFAULT_INIT_STRENGTH = 0.5              # a retrieval start is noised to this share of the steps
+# ... and a sample with no control at all (nothing to reach, only the prompt's clip to remake):
+# measured side by side (quality report, 22 labels x 16 samples) 0.5 / 0.3 / 0.2: probes 0.909 /
+# 0.920 / 0.943, worst label 0.69 / 0.69 / 0.75, FID 0.135 / 0.134 / 0.133, R@3 0.930 / 0.922 /
+# 0.926; a control keeps 0.5: at 0.2 in-betweening's error beside its keys 6.4 -> 15.0 cm
+# (benchmarks/control_quality.py default_strength0.2)
+DEFAULT_FREE_INIT_STRENGTH = 0.2
 MAX_STEPS = 1000
 
 # generate() override -> the guidance field it sets (None: a SamplingConfig field or a run option)
@@ -41,11 +48,12 @@ OVERRIDES: dict[str, str | None] = {
     "guidance_polish_first_frame": "polish_first_frame", "guidance_contact_weight": "contact_weight",
     "guidance_fill_gaps": "fill_gaps", "guidance_warm_start": "warm_start",
     "guidance_root_height_scale": "root_height_scale",
-    "realism": None, "foot_cleanup": None, "init": None, "init_strength": None, "init_fit": None,
+    "realism": None, "foot_cleanup": None, "init": None, "init_strength": None, "free_init_strength": None,
+    "init_fit": None,
     "route_legs": None, "still_legs": None, "gait_legs": None,
 }
-_OWN = ("cfg_scale", "sampler", "eta", "realism", "init", "init_strength", "init_fit", "route_legs",
-        "still_legs", "gait_legs")   # SamplingConfig fields
+_OWN = ("cfg_scale", "sampler", "eta", "realism", "init", "init_strength", "free_init_strength", "init_fit",
+        "route_legs", "still_legs", "gait_legs")   # SamplingConfig fields
 
 
 def _number(value: Any, name: str) -> float:
@@ -64,6 +72,7 @@ class SamplingConfig:
     eta: float = 0.0                    # DDIM only: 0 deterministic, 1 DDPM's variance
     init: Literal["noise", "retrieval", "auto"] = "auto"
     init_strength: float = DEFAULT_INIT_STRENGTH   # retrieval / auto only
+    free_init_strength: float = DEFAULT_FREE_INIT_STRENGTH   # the same for a sample without any control
     init_fit: bool = True               # retrieval / auto: the control, not only the prompt, picks the clip
     # retrieval / auto: a start that is a real walk laid onto the pelvis route keeps its legs (they
     # are inpainted while the network makes the rest of the body for the prompt around them),
@@ -76,7 +85,7 @@ class SamplingConfig:
     # retrieval / auto: a sample with no control whose start is a gait (its pelvis faster than
     # omni.retrieval.GAIT_SPEED_M_S: a walk, a run) keeps the start's legs and root the same way:
     # remade from the half-noised start, the network's stance feet slid (a sprint's skating 0.03
-    # -> 0.69, its feet alternating 3.4 -> 0.2 times a second)
+    # -> 0.69, its feet alternating 3.4 -> 0.2 times a second, at init strength 0.5)
     gait_legs: bool = True
     realism: bool = True                # False: the network sees no hint (spatial guidance still acts)
 
@@ -93,11 +102,13 @@ class SamplingConfig:
             raise ValueError(f"eta: only the DDIM sampler reads it (sampler is {self.sampler!r})")
         if self.init not in INITS:
             raise ValueError(f"init: must be one of {', '.join(INITS)}, got {self.init!r}")
-        st = self.init_strength
-        if isinstance(st, bool) or not isinstance(st, (int, float)) or not 0 < st <= 1:
-            raise ValueError(f"init_strength: must be a number in (0, 1], got {st!r}")
-        if self.init == "noise" and st != DEFAULT_INIT_STRENGTH:
-            raise ValueError("init_strength: only a retrieval start reads it (init is 'noise')")
+        for name, default in (("init_strength", DEFAULT_INIT_STRENGTH),
+                              ("free_init_strength", DEFAULT_FREE_INIT_STRENGTH)):
+            st = getattr(self, name)
+            if isinstance(st, bool) or not isinstance(st, (int, float)) or not 0 < st <= 1:
+                raise ValueError(f"{name}: must be a number in (0, 1], got {st!r}")
+            if self.init == "noise" and st != default:
+                raise ValueError(f"{name}: only a retrieval start reads it (init is 'noise')")
         if not isinstance(self.init_fit, bool):
             raise ValueError(f"init_fit: must be True or False, got {self.init_fit!r}")
         if self.init == "noise" and not self.init_fit:
@@ -137,6 +148,8 @@ class SamplingConfig:
             own["steps"] = steps
         if own.get("init") == "noise" and "init_strength" not in own:
             own["init_strength"] = DEFAULT_INIT_STRENGTH
+        if own.get("init") == "noise" and "free_init_strength" not in own:
+            own["free_init_strength"] = DEFAULT_FREE_INIT_STRENGTH
         if own.get("init") == "noise" and "init_fit" not in own:
             own["init_fit"] = True
         if own.get("init") == "noise" and "route_legs" not in own:
@@ -158,7 +171,8 @@ class SamplingConfig:
     # ------------------------------------------------------------------ views
     def to_dict(self) -> dict[str, Any]:
         return {"steps": self.steps, "sampler": self.sampler, "cfg_scale": self.cfg_scale, "eta": self.eta,
-                "init": self.init, "init_strength": self.init_strength, "init_fit": self.init_fit,
+                "init": self.init, "init_strength": self.init_strength, "free_init_strength": self.free_init_strength,
+                "init_fit": self.init_fit,
                 "route_legs": self.route_legs, "still_legs": self.still_legs, "gait_legs": self.gait_legs,
                 "realism": self.realism,
                 "guidance": None if self.guidance is None else self.guidance.to_dict()}

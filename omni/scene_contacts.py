@@ -33,8 +33,8 @@ import numpy as np
 from omni.motion.skeleton import FPS, JOINT_NAMES, joint_index
 
 __all__ = ["sit_on", "stand_on", "touch", "contact_keyframes", "parse_contacts", "contact_guidance", "hold_frames",
-           "SIT_PELVIS_OFFSET", "SIT_DESCENT_SECONDS", "SIT_STAND_KNEE_HEIGHT", "SIT_START_PELVIS_HEIGHT", "STAND_FOOT_OFFSET", "TOUCH_OFFSET",
-           "CONTACT_TYPES", "CONTACT_GUIDANCE"]
+           "SIT_PELVIS_OFFSET", "SIT_DESCENT_SECONDS", "SIT_STAND_KNEE_HEIGHT", "SIT_START_PELVIS_HEIGHT",
+           "STAND_FOOT_OFFSET", "TOUCH_OFFSET", "CONTACT_TYPES", "CONTACT_GUIDANCE"]
 
 SIT_PELVIS_OFFSET: float = 0.13
 SIT_KNEE_FORWARD: float = 0.38     # seated knees: a thigh's length forward of the pelvis,
@@ -146,8 +146,8 @@ def sit_on(scene: Any, x: float, z: float, frames: Sequence[int], facing_deg: fl
         # on the way down the knees keep about their standing height (keyed in height only: where
         # they go forward follows from the keyed hips and feet and the bones' lengths)
         stand_y = floor + SIT_STAND_KNEE_HEIGHT
-        out[name] = [[f, None, round(stand_y + _ease((f - (first - descent)) / descent) * (knee[1] - stand_y), 4), None]
-                     for f in path] + [[f, *_round(knee)] for f in frames]
+        out[name] = [[f, None, round(stand_y + _ease((f - (first - descent)) / descent) * (knee[1] - stand_y), 4),
+                      None] for f in path] + [[f, *_round(knee)] for f in frames]
     standing_on = sorted(set(path) | set(frames))
     # The head's height (y only): the trunk leans forward on the way down and sits upright. Our
     # walking prior otherwise keeps the head near standing height over the lowered pelvis

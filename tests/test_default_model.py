@@ -7,6 +7,7 @@ import torch
 
 from omni.checkpoint import DEFAULT_CHECKPOINT_DIR
 from omni.pipeline import OmniControlPipeline
+from omni.sampling import DEFAULT_FREE_INIT_STRENGTH, DEFAULT_INIT_STRENGTH
 
 
 @pytest.fixture(scope="module")
@@ -175,6 +176,9 @@ def test_a_walking_prompt_keeps_its_start_s_stepping_legs(pipe):
     keyed = pipe.generate(prompt, length=120, seed=0, preset="default",
                           control={"length": 120, "joints": {"right_wrist": [[60, 0.0, 1.2, 3.0]]}})
     assert not keyed.settings["retrieved"][0]["legs_kept"]
+    # a prompt alone starts nearer its clip than a control, which needs room to reach its keys
+    assert (ran.settings["init_strength_used"], keyed.settings["init_strength_used"]) == (
+        DEFAULT_FREE_INIT_STRENGTH, DEFAULT_INIT_STRENGTH)
 
 
 def test_a_styled_kind_is_not_handed_to_another_kind(pipe):

@@ -258,9 +258,14 @@ def test_retrieval_init_starts_from_a_noised_real_clip(pipe_and_bank):
     pipe.retrieval_bank = bank
     try:
         steps = []
-        res = pipe.generate(bank.captions[0], preset="fast", length=40, seed=1, init_strength=0.5,
+        res = pipe.generate(bank.captions[0], preset="fast", length=40, seed=1, free_init_strength=0.5,
                             progress=lambda s, n, p: steps.append(n))
         assert res.settings["init"] == "retrieval" and steps[0] == PRESETS["fast"].steps // 2  # half the steps
+        assert res.settings["init_strength_used"] == 0.5      # no control: the free strength
+        keyed = pipe.generate(bank.captions[0], preset="fast", length=40, seed=1, init_strength=0.3,
+                              control={"length": 40, "joints": {"pelvis": [[39, 0.0, 0.9, 1.0]]}},
+                              progress=lambda s, n, p: steps.append(n))
+        assert keyed.settings["init_strength_used"] == 0.3 and steps[-1] == 3       # 3 of fast's 10 steps
         used = res.settings["retrieved"][0]
         assert used["caption"] == bank.captions[0] and used["clip"] in bank.clip_ids
         assert used["kind"] == bank.kind_of(bank.clip_ids.index(used["clip"]), used["mirrored"])

@@ -65,6 +65,8 @@ def test_a_config_refuses_what_its_rule_ignores() -> None:
         ({"init": "noise", "still_legs": False}, "still_legs: only a retrieval start reads it"),
         ({"still_legs": 1}, "still_legs: must be True or False"),
         ({"init": "noise", "gait_legs": False}, "gait_legs: only a retrieval start reads it"),
+        ({"init": "noise", "free_init_strength": 0.3}, "free_init_strength: only a retrieval start reads it"),
+        ({"free_init_strength": 0.0}, "free_init_strength: must be a number in"),
         ({"gait_legs": "yes"}, "gait_legs: must be True or False"),
     ]:
         with pytest.raises(ValueError, match=message):

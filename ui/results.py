@@ -133,9 +133,10 @@ def metrics_markdown(rec: dict[str, Any]) -> str:
         kind = f"{_md(str(used['kind']))}, " if used.get("kind") else ""
         how = "laid onto the route" if used.get("walked") else ("mirrored" if used.get("mirrored") else "as recorded")
         if used.get("legs_kept") and not used.get("walked"):
-            how += ", its standing legs kept"
+            how += ", its standing legs kept" if used.get("stands") else ", its stepping legs kept"
+        strength = settings.get("init_strength_used", settings.get("init_strength", 0))
         lines.append(f"\nVariation {i + 1} started from a real clip ({kind}{how}): “{_md(str(used.get('caption', '')))}”, "
-                     f"noised to {100 * float(settings.get('init_strength', 0)):.0f} % of the steps and made new by the model.")
+                     f"noised to {100 * float(strength):.0f} % of the steps and made new by the model.")
     metrics = rec["metrics"]
     columns = [c for c in METRIC_COLUMNS if any(c[0] in m for m in metrics)]
     lines += ["", "| measure | " + " | ".join(f"var. {i + 1}" for i in range(len(metrics))) + " |",
