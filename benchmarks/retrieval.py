@@ -180,7 +180,10 @@ def run(args: argparse.Namespace) -> dict:
                      "novelty_m": (float(np.mean([v["novelty_m"] for v in per_label.values() if v["novelty_m"]]))
                                    if strength is not None else None),
                      "s_per_sample": float(np.mean([v["s_per_sample"] for v in per_label.values()]))})
+    from omni.sampling import DEFAULT_FREE_INIT_STRENGTH
+
     return {"checkpoint": args.checkpoint, "preset": args.preset, "seconds": args.seconds, "seeds": args.seeds,
+            "free_init_strength_default": DEFAULT_FREE_INIT_STRENGTH,
             "prompts_per_label": args.prompts, "real_acceleration": real_acc, "rows": rows,
             "kind_accuracy": kind_accuracy(pipe, args.data)}
 
