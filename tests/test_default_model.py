@@ -131,6 +131,15 @@ def test_a_running_prompt_runs_its_route_on_real_legs(pipe):
     assert ran.metrics[0]["mean_error_m"] < 0.01, ran.metrics[0]
 
 
+def _legs_kept_or_not(pipe, prompt: str, option: str):
+    """``prompt`` with the start's legs kept (the default) and with ``option`` off."""
+    kept = pipe.generate(prompt, length=120, seed=0, preset="default")
+    free = pipe.generate(prompt, length=120, seed=0, preset="default", **{option: False})
+    assert kept.settings["retrieved"][0]["legs_kept"] and not free.settings["retrieved"][0]["legs_kept"]
+    assert kept.settings[option] and not free.settings[option]
+    return kept, free
+
+
 def test_a_standing_prompt_keeps_its_start_s_still_legs(pipe):
     """No control and a start that stands in place: the start's legs and root are kept (as a
     walked route keeps its walk), so the knees and feet are as still as a real standing person's
@@ -141,11 +150,8 @@ def test_a_standing_prompt_keeps_its_start_s_still_legs(pipe):
         return float(np.linalg.norm(legs[2:] - 2 * legs[1:-1] + legs[:-2], axis=-1).mean() * 20 ** 2)
 
     prompt = "someone puts the right arm up"
-    still = pipe.generate(prompt, length=120, seed=0, preset="default")
-    free = pipe.generate(prompt, length=120, seed=0, preset="default", still_legs=False)
-    used = still.settings["retrieved"][0]
-    assert used["stands"] and used["legs_kept"] and not free.settings["retrieved"][0]["legs_kept"]
-    assert still.settings["still_legs"] and not free.settings["still_legs"]
+    still, free = _legs_kept_or_not(pipe, prompt, "still_legs")
+    assert still.settings["retrieved"][0]["stands"]
     assert legs_accel(still.joints[0]) < 0.5 * legs_accel(free.joints[0]), (legs_accel(still.joints[0]),
                                                                            legs_accel(free.joints[0]))
     feet = still.joints[0][:, [7, 8, 10, 11]]
@@ -164,11 +170,8 @@ def test_a_walking_prompt_keeps_its_start_s_stepping_legs(pipe):
     from omni.eval.realism import contact_alternations_per_s
 
     prompt = "a person sprinting hard"
-    ran = pipe.generate(prompt, length=120, seed=0, preset="default")
-    slid = pipe.generate(prompt, length=120, seed=0, preset="default", gait_legs=False)
-    used = ran.settings["retrieved"][0]
-    assert used["gait"] and used["legs_kept"] and not slid.settings["retrieved"][0]["legs_kept"]
-    assert ran.settings["gait_legs"] and not slid.settings["gait_legs"]
+    ran, slid = _legs_kept_or_not(pipe, prompt, "gait_legs")
+    assert ran.settings["retrieved"][0]["gait"]
     assert ran.metrics[0]["foot_skating_ratio"] < 0.15 < 0.3 < slid.metrics[0]["foot_skating_ratio"]
     assert contact_alternations_per_s(ran.joints[0]) > 2.0 > contact_alternations_per_s(slid.joints[0]) + 1.0
     wave = pipe.generate("a man waves with his right hand", length=120, seed=0, preset="default")
