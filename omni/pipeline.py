@@ -588,8 +588,9 @@ class OmniControlPipeline:
         start stands in place (report ``stands``: feet within ``STILL_FEET_M``) keeps them too.
         At low noise the network passes part of its input's noise through (benchmarks/
         denoise_floor.py): a standing person's knees and feet came out trembling by millimetres
-        and creeping over the floor. Measured side by side (benchmarks/kept_legs.py --legs still, the 9
-        standing labels x 4 user prompts x 2 seeds, starts held rather than looped): the legs'
+        and creeping over the floor. Measured side by side when adopted (benchmarks/kept_legs.py --legs
+        still, the 9 standing labels x 4 user prompts x 2 seeds, starts held rather than looped, init
+        strength 0.5; today's numbers are in docs/RESULTS.md): the legs'
         acceleration 1.22 -> 0.22 m/s² (real 0.15), the feet's creep 14.8 -> 0.9 cm (real 0.8), the
         probes 85 -> 83 % (one wave_both sample); the whole body's acceleration over real 1.77 ->
         1.42, what is left being the network's own arms and torso (a wave's arms, weaker than
