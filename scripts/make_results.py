@@ -96,7 +96,8 @@ def retrieval_section(d: dict) -> list[str]:
            f"`.venv/bin/{command}` — the preset's own sampler unless a row names another; hand-written "
            f"user prompts ({d['prompts_per_label']} per label × {d['seeds']} seeds, {d['seconds']} s each), no control. "
            "*retrieval@s*: the bank clip noised to share *s* of the steps (`free_init_strength`"
-           + (f", default {d['free_init_strength_default']:g}" if "free_init_strength_default" in d else "") + "). *novelty*: mean per-joint distance between a sample and the bank clip window it started from "
+           + (f", default {d['free_init_strength_default']:g}" if "free_init_strength_default" in d else "")
+           + "). *novelty*: mean per-joint distance between a sample and the bank clip window it started from "
            "(0 would be a replay); *diversity*: mean pairwise distance between samples of one prompt.", "",
            *_header("start", "prompt probes passed", "worst label", "labels with accel within 1.3× of real", "skating",
                     "bone CV", "diversity (m)", "novelty (m)", "s / sample")]
