@@ -374,7 +374,8 @@ class OmniControlPipeline:
         guide = SpatialGuidance(gcfg, self.feature_norm, self.hint_norm, extra_loss=extra) if gcfg is not None else None
         if guide is not None and should_stop is not None:
             guide.decode = _stoppable(guide.decode, should_stop)   # guidance decodes once per iteration
-        use_guide = guide is not None and (bool(mask_np.any()) or extra is not None)
+        controlled = bool(mask_np.any()) or extra is not None   # keyframes or constraints
+        use_guide = guide is not None and controlled
         diffusion = self.diffusion(settings["steps"])
 
         def callback(info: StepInfo) -> bool | None:
@@ -390,9 +391,8 @@ class OmniControlPipeline:
         if settings["init"] == "retrieval":
             fit = (target_np, mask_np) if settings["init_fit"] else (None, None)
             init_x0, init_report = self.retrieval_init(text, n, nb, int(seed), frames, *fit)
-            start = self._start_step(settings, diffusion, controlled=bool(mask_np.any()) or extra is not None)
-        known = self._kept_legs(init_x0, init_report, [n] * nb, settings,
-                                [bool(mask_np.any()) or extra is not None] * nb)
+            start = self._start_step(settings, diffusion, controlled)
+        known = self._kept_legs(init_x0, init_report, [n] * nb, settings, [controlled] * nb)
         try:
             x0 = sample(denoiser, (nb, frames, self.config.num_features), diffusion, init=init_x0, start=start,
                         known=known,   # on every step: released for the last tenth, the root drifted 0.8 m
@@ -598,9 +598,10 @@ class OmniControlPipeline:
 
         Stepping legs (``gait_legs``): a sample with no control whose start travels (report
         ``gait``: :func:`omni.retrieval.is_gait`) keeps them too. Remade from the half-noised
-        start (init_strength 0.5), the network evened out the stride's root speed, so the stance foot slid: "a person
-        sprinting hard" skated on 69 % of its frames with the feet changing sides 0.2 times a
-        second, the real sprint it started from 3 % and 3.4 (benchmarks/kept_legs.py --legs gait).
+        start (init_strength 0.5), the network evened out the stride's root speed, so the stance
+        foot slid: "a person sprinting hard" skated on 69 % of its frames with the feet changing
+        sides 0.2 times a second, the real sprint it started from 3 % and 3.4
+        (benchmarks/kept_legs.py --legs gait).
         """
         if init_x0 is None or report is None:
             return None

@@ -52,6 +52,11 @@ OVERRIDES: dict[str, str | None] = {
     "init_fit": None,
     "route_legs": None, "still_legs": None, "gait_legs": None,
 }
+# SamplingConfig fields only a retrieval start reads, with their defaults (the only values they may
+# have with init="noise", where they do nothing)
+RETRIEVAL_ONLY: dict[str, float | bool] = {
+    "init_strength": DEFAULT_INIT_STRENGTH, "free_init_strength": DEFAULT_FREE_INIT_STRENGTH, "init_fit": True,
+    "route_legs": True, "still_legs": True, "gait_legs": True}
 _OWN = ("cfg_scale", "sampler", "eta", "realism", "init", "init_strength", "free_init_strength", "init_fit",
         "route_legs", "still_legs", "gait_legs")   # SamplingConfig fields
 
@@ -102,29 +107,15 @@ class SamplingConfig:
             raise ValueError(f"eta: only the DDIM sampler reads it (sampler is {self.sampler!r})")
         if self.init not in INITS:
             raise ValueError(f"init: must be one of {', '.join(INITS)}, got {self.init!r}")
-        for name, default in (("init_strength", DEFAULT_INIT_STRENGTH),
-                              ("free_init_strength", DEFAULT_FREE_INIT_STRENGTH)):
-            st = getattr(self, name)
-            if isinstance(st, bool) or not isinstance(st, (int, float)) or not 0 < st <= 1:
-                raise ValueError(f"{name}: must be a number in (0, 1], got {st!r}")
-            if self.init == "noise" and st != default:
+        for name, default in RETRIEVAL_ONLY.items():
+            value = getattr(self, name)
+            if isinstance(default, bool):
+                if not isinstance(value, bool):
+                    raise ValueError(f"{name}: must be True or False, got {value!r}")
+            elif isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= 1:
+                raise ValueError(f"{name}: must be a number in (0, 1], got {value!r}")
+            if self.init == "noise" and value != default:
                 raise ValueError(f"{name}: only a retrieval start reads it (init is 'noise')")
-        if not isinstance(self.init_fit, bool):
-            raise ValueError(f"init_fit: must be True or False, got {self.init_fit!r}")
-        if self.init == "noise" and not self.init_fit:
-            raise ValueError("init_fit: only a retrieval start reads it (init is 'noise')")
-        if not isinstance(self.route_legs, bool):
-            raise ValueError(f"route_legs: must be True or False, got {self.route_legs!r}")
-        if self.init == "noise" and not self.route_legs:
-            raise ValueError("route_legs: only a retrieval start reads it (init is 'noise')")
-        if not isinstance(self.still_legs, bool):
-            raise ValueError(f"still_legs: must be True or False, got {self.still_legs!r}")
-        if self.init == "noise" and not self.still_legs:
-            raise ValueError("still_legs: only a retrieval start reads it (init is 'noise')")
-        if not isinstance(self.gait_legs, bool):
-            raise ValueError(f"gait_legs: must be True or False, got {self.gait_legs!r}")
-        if self.init == "noise" and not self.gait_legs:
-            raise ValueError("gait_legs: only a retrieval start reads it (init is 'noise')")
         if not isinstance(self.realism, bool):
             raise ValueError(f"realism: must be True or False, got {self.realism!r}")
         if self.guidance is not None and not isinstance(self.guidance, RuleGuidance):
@@ -146,18 +137,8 @@ class SamplingConfig:
             if isinstance(steps, np.integer):
                 steps = int(steps)
             own["steps"] = steps
-        if own.get("init") == "noise" and "init_strength" not in own:
-            own["init_strength"] = DEFAULT_INIT_STRENGTH
-        if own.get("init") == "noise" and "free_init_strength" not in own:
-            own["free_init_strength"] = DEFAULT_FREE_INIT_STRENGTH
-        if own.get("init") == "noise" and "init_fit" not in own:
-            own["init_fit"] = True
-        if own.get("init") == "noise" and "route_legs" not in own:
-            own["route_legs"] = True
-        if own.get("init") == "noise" and "still_legs" not in own:
-            own["still_legs"] = True
-        if own.get("init") == "noise" and "gait_legs" not in own:
-            own["gait_legs"] = True
+        if own.get("init") == "noise":   # a noise start keeps the retrieval fields at their defaults
+            own = {**RETRIEVAL_ONLY, **own}
         guidance = self.guidance
         if "guidance" in overrides:
             guidance = _guidance(overrides["guidance"])

@@ -33,6 +33,14 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
+def shipped():
+    """The shipped model, loaded once for this module's tests on it."""
+    from omni.pipeline import OmniControlPipeline
+
+    return OmniControlPipeline.from_pretrained()
+
+
+@pytest.fixture(scope="module")
 def room() -> Scene:
     return Scene.load(SCENES_DIR / "room.glb")
 
@@ -201,11 +209,10 @@ def test_scene_presets_load_and_resolve(room):
 
 
 # ----------------------------------------------------------------------------- on the shipped model
-def test_chair_preset_sits_on_the_seat_without_entering_the_chair(room):
+def test_chair_preset_sits_on_the_seat_without_entering_the_chair(room, shipped):
     from omni.motion.skeleton import JOINT_INDEX
-    from omni.pipeline import OmniControlPipeline
 
-    pipe = OmniControlPipeline.from_pretrained()
+    pipe = shipped
     preset = load_scene_preset("chair_sit")
     res = preset.generate(pipe, scene=room)
     j = res.joints[0]
@@ -257,18 +264,17 @@ def test_gallery_chair_preset_is_the_scripts_sit():
     assert {"left_knee", "right_knee", "left_foot", "right_foot", "head"} <= set(preset.control.joints)
 
 
-def test_gallery_chair_preset_sits_down_and_stays_seated():
+def test_gallery_chair_preset_sits_down_and_stays_seated(shipped):
     """The shipped model on the gallery's chair preset (as the studio and CLI run it): a person
     lowering themselves over about a second, knees never down in a kneel, seated to the end with
     still feet and rigid bones. With the pelvis keys alone it dropped 0.37 m in 4 frames, the
     knees went to 0.2 m and it stood up again at frame 110."""
     from omni.motion.skeleton import JOINT_INDEX
-    from omni.pipeline import OmniControlPipeline
     from omni.preset_file import load_preset_file
 
     p = load_preset_file(ROOT / "examples" / "walk_to_chair_sit.json")
-    res = OmniControlPipeline.from_pretrained().generate(p.prompt, control=p.control, length=p.length, seed=p.seed,
-                                                       preset=p.preset, foot_cleanup=True, **p.overrides)
+    res = shipped.generate(p.prompt, control=p.control, length=p.length, seed=p.seed, preset=p.preset,
+                           foot_cleanup=True, **p.overrides)
     j, m = res.joints[0], res.metrics[0]
     y = j[:, 0, 1]
     np.testing.assert_allclose(j[92:, 0], np.broadcast_to([1.0, 0.58, 1.2], (len(j) - 92, 3)), atol=0.03)

@@ -57,7 +57,8 @@ def parse_preset(obj: Any, where: str = "preset") -> Preset:
         control = parse_control_text(json.dumps(obj["control"]) if obj.get("control") else None, length)
     except ValueError as e:
         raise ValueError(f"{where}: {e}") from None
-    if s.get("preset", "default") not in PRESETS:
+    preset = s.get("preset", "default")
+    if preset not in PRESETS:
         raise ValueError(f"{where}.settings.preset: {s.get('preset')!r} is not one of {', '.join(PRESETS)}")
     n = s.get("num_samples", 1)
     if not isinstance(n, int) or not 1 <= n <= MAX_VARIATIONS:
@@ -66,9 +67,8 @@ def parse_preset(obj: Any, where: str = "preset") -> Preset:
     if not isinstance(seed, int) or seed < 0:
         raise ValueError(f"{where}.settings.seed: must be a non-negative integer")
     knobs = {}
-    for key, value in parse_overrides(s.get("overrides", {}), s.get("preset", "default"),
-                                      f"{where}.settings.overrides").items():
-        knob = next((k for k in KNOBS if k.override == key and k.applies_to(s.get("preset", "default"))), None)
+    for key, value in parse_overrides(s.get("overrides", {}), preset, f"{where}.settings.overrides").items():
+        knob = next((k for k in KNOBS if k.override == key and k.applies_to(preset)), None)
         if knob is None:
             raise ValueError(f"{where}.settings.overrides.{key}: not one of the studio's Advanced fields")
         knobs[knob.name] = f"{value / knob.scale:g}"
@@ -77,7 +77,7 @@ def parse_preset(obj: Any, where: str = "preset") -> Preset:
         raise ValueError(f"{where}.category: {category!r} is not one of {', '.join(CATEGORIES)}")
     return Preset(name=str(obj["name"]), title=str(obj["title"]), description=str(obj.get("description", "")),
                   category=category, prompt=str(obj["prompt"]), control=control,
-                  length_seconds=length / 20, seed=seed, preset=s.get("preset", "default"), num_samples=n,
+                  length_seconds=length / 20, seed=seed, preset=preset, num_samples=n,
                   knobs=knobs)
 
 
