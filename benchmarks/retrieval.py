@@ -12,7 +12,8 @@ per-joint distance between a sample and the bank clip window it started from (0 
 a retrieval start must make new motion, not copy the bank. Plus seconds per sample.
 ``--lowpass-off s`` adds ``retrieval@s, low-pass off``: the preset without its polish low-pass;
 ``--gait-legs-off s`` adds ``retrieval@s, gait legs off``: walks and runs remade by the network
-instead of keeping their start's legs;
+instead of keeping their start's legs; ``--edit-off s`` adds ``retrieval@s, whole edit``: the
+network's whole output instead of its edit low-passed to ``free_edit_hz`` over the clip;
 ``--samplers ddim20,…`` adds ``retrieval@s, DDIM 20`` rows (at ``--sampler-strengths``): the preset
 with another sampler / step count.
 
@@ -118,6 +119,8 @@ def run(args: argparse.Namespace) -> dict:
                          {"guidance_polish_lowpass_hz": None}))
     if args.gait_legs_off is not None:
         settings.append((f"retrieval@{args.gait_legs_off}, gait legs off", args.gait_legs_off, {"gait_legs": False}))
+    if args.edit_off is not None:
+        settings.append((f"retrieval@{args.edit_off}, whole edit", args.edit_off, {"free_edit_hz": None}))
     for spec in filter(None, args.samplers.split(",")):
         sampler, steps = parse_sampler(spec)
         for s in args.sampler_strengths.split(","):
@@ -199,6 +202,8 @@ def main() -> None:
                     help="also retrieval@S with the preset's polish low-pass switched off")
     ap.add_argument("--gait-legs-off", type=float, default=None, metavar="S",
                     help="also run retrieval@S with gait_legs off (the network's own legs for walks and runs)")
+    ap.add_argument("--edit-off", type=float, default=None, metavar="S",
+                    help="also run retrieval@S with free_edit_hz None (the network's whole output, no clip detail kept)")
     ap.add_argument("--samplers", default="", metavar="LIST",
                     help="also rows with these samplers (e.g. ddim20,ddpm20) instead of the preset's")
     ap.add_argument("--sampler-strengths", default="0.2", help="the strengths of the --samplers rows")

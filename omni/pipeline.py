@@ -49,7 +49,7 @@ import torch
 
 from omni.control import ControlSpec
 from omni.diffusion import ClassifierFreeDenoiser, GaussianDiffusion, SamplingCancelled, StepInfo, sample
-from omni.guidance import RuleGuidance, SpatialGuidance
+from omni.guidance import GUIDED_FEATURES, RuleGuidance, SpatialGuidance, spline_lowpass
 from omni.motion import skeleton as sk
 from omni.motion.normalization import FeatureNorm, HintNorm
 from omni.motion.representation import TARGET_OFFSETS, features_to_joints
@@ -311,7 +311,8 @@ class OmniControlPipeline:
         settings = {"sampler": config.sampler, "steps": config.steps, "cfg_scale": config.cfg_scale,
                     "eta": config.eta, "realism": config.realism, "foot_cleanup": bool(cleanup),
                     "init": init, "init_strength": float(config.init_strength),
-                    "free_init_strength": float(config.free_init_strength), "init_fit": config.init_fit,
+                    "free_init_strength": float(config.free_init_strength),
+                    "free_edit_hz": config.free_edit_hz if init == "retrieval" else None, "init_fit": config.init_fit,
                     "route_legs": config.route_legs and init == "retrieval",
                     "still_legs": config.still_legs and init == "retrieval",
                     "gait_legs": config.gait_legs and init == "retrieval"}
@@ -403,6 +404,7 @@ class OmniControlPipeline:
                         generator=generator, device=dev)
         except SamplingCancelled as err:
             raise GenerationCancelled(str(err)) from err
+        x0 = self._free_edit(x0, init_x0, init_report, [n] * nb, settings, [controlled] * nb)
         if guide is not None and gcfg.polishes:
             x0 = torch.cat([guide.polish(x0[:, :n], target[:, :n], mask[:, :n]), x0[:, n:]], 1)
         with torch.no_grad():
@@ -520,6 +522,9 @@ class OmniControlPipeline:
                     sampler=settings["sampler"], eta=float(settings["eta"]),
                     guide_fn=guide_fn, guide_on="x_t" if gcfg is not None and gcfg.variable == "x_t" else "mean",
                     generator=generator, device=dev, known=known)
+        if init_x0 is not None:
+            x0 = self._free_edit(x0, init_x0, [r[0] for _, r in picks], lens.tolist(), settings,
+                                 mask.flatten(1).any(1).tolist())
         if guide is not None and gcfg.polishes:
             x0 = guide.polish(x0, guide.targets_from_hint(hint, mask), mask, frame_mask)
         if frame_mask is not None:
@@ -530,11 +535,14 @@ class OmniControlPipeline:
                        target: np.ndarray | None = None, mask: np.ndarray | None = None
                        ) -> tuple[torch.Tensor, list[dict[str, Any]]]:
         """Clean starting motions for ``init="retrieval"``: normalised ``[N, frames, 263]`` (zero
-        past ``length``), one bank clip per sample — a seeded pick among
+        past ``length``), one bank clip per sample — sample ``i`` takes the ``(seed + i)``-th of
         :meth:`RetrievalBank.starts` for the prompt and the control (``target`` / ``mask``
-        ``(length, 22, 3)``; a pelvis route starts from a real walk laid onto it) — and what
-        was used (clip id, mirrored, caption, score, fit, window). Sample ``i`` draws from
-        ``seed + i`` (as :func:`sample_generators`)."""
+        ``(length, 22, 3)``; a pelvis route starts from a real walk laid onto it), cycling, and
+        cuts its window with ``seed + i``'s generator (as :func:`sample_generators`) — and what
+        was used (clip id, mirrored, caption, score, fit, window). In turn, not at random: drawn
+        from each seed's generator, consecutive seeds fell on one start far more often than
+        chance (``default_rng([s, 7]).integers(2)`` is 1 for s = 0..4), so the studio's
+        variations of a prompt with two starts were one motion; in turn, seed 0 takes the best."""
         from omni.eval.smoothness import feet_travel
         from omni.motion.representation import joints_to_features
         from omni.retrieval import is_gait
@@ -545,8 +553,8 @@ class OmniControlPipeline:
         out = torch.zeros(num_samples, frames, self.config.num_features)
         report = []
         for i in range(num_samples):
-            rng = np.random.default_rng([seed + i, 7])   # sample i's pick is seed + i's, whatever the batch
-            pick = starts[int(rng.integers(len(starts)))]
+            rng = np.random.default_rng([seed + i, 7])   # sample i's window is seed + i's, whatever the batch
+            pick = starts[(seed + i) % len(starts)]
             window, how = bank.window(pick, length, rng)
             feats = joints_to_features(window)  # (length, 263), re-origined and facing +z
             out[i, :length] = torch.as_tensor(self.feature_norm.normalize(feats), dtype=torch.float32)
@@ -564,6 +572,33 @@ class OmniControlPipeline:
         strength = settings["init_strength"] if controlled else settings["free_init_strength"]
         settings["init_strength_used"] = strength
         return max(0, min(diffusion.num_timesteps - 1, int(round(strength * diffusion.num_timesteps)) - 1))
+
+    @staticmethod
+    def _free_edit(x0: torch.Tensor, init_x0: torch.Tensor | None, report: list[dict[str, Any]] | None,
+                   lengths: list[int], settings: dict[str, Any], controlled: list[bool]) -> torch.Tensor:
+        """``x0 [B, T, 263]`` (normalised) with each sample that has no control (``controlled``
+        False) and a retrieval start keeping its clip's motion faster than ``free_edit_hz``: on
+        its real frames (``lengths``), root and joint features (0..66) = the start + the network's
+        edit of it (x0 − start) low-passed (:func:`omni.guidance.spline_lowpass`). Each report
+        entry gets ``edit_hz`` (the cutoff, or None where the whole output is the network's).
+
+        Why: from a clip noised to a fifth of the steps the network keeps the layout and remakes
+        the detail, and it damps what is fast and small: the start windows of the quality
+        report's wave, goodbye and dance prompts pass their probes 95 % (22 labels x 4 user
+        prompts x 8 seeds), the samples made from them 86 %; bye 1.00 -> 0.75, wave both hands
+        0.88 -> 0.59 (the hands come up, then wave once). What the network changes slowly (the
+        pose, the timing, an arm's height) stays its own. A controlled sample's edit is the
+        control's and stays whole."""
+        if init_x0 is None or report is None:
+            return x0
+        hz, out = settings["free_edit_hz"], x0.clone()
+        for b, (n, c, r) in enumerate(zip(lengths, controlled, report)):
+            r["edit_hz"] = None if c else hz
+            if not c and hz is not None:
+                start = init_x0[b:b + 1, :n, :GUIDED_FEATURES]
+                edit = x0[b:b + 1, :n, :GUIDED_FEATURES] - start
+                out[b:b + 1, :n, :GUIDED_FEATURES] = start + spline_lowpass(edit, hz)
+        return out
 
     @staticmethod
     def _kept_legs(init_x0: torch.Tensor | None, report: list[dict[str, Any]] | None, lengths: list[int],

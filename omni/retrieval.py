@@ -43,7 +43,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
-from omni.data.captions import caption_styles, named_hands, named_side, named_styles, swap_sides
+from omni.data.captions import caption_styles, mentions_side, named_hands, named_side, named_styles, swap_sides
 from omni.meta_json import read_meta_json
 from omni.motion import skeleton as sk
 from omni.motion.representation import facing_yaw, mirror_joints, rotate_yaw
@@ -488,7 +488,17 @@ class RetrievalBank:
         last = np.r_[pair[order][1:] != pair[order][:-1], True]
         best, idx = np.full(2 * len(self), -np.inf), np.full(2 * len(self), -1, dtype=np.int64)
         best[pair[order][last]], idx[pair[order][last]] = scores[order][last], order[last]
-        return best.reshape(-1, 2), idx.reshape(-1, 2)
+        best, idx = best.reshape(-1, 2), idx.reshape(-1, 2)
+        if self.pair_kind is not None and prompt and not mentions_side(prompt):
+            # A clip and its mirror image are one motion of the same kind (a bow, a goodbye with
+            # either hand) whose captions were drawn apart ("a man takes a bow." / "a man bows."):
+            # to a prompt that mentions no side, both are as relevant as the better of them. Left
+            # apart, a prompt matching one of them best started every variation from that one.
+            # Not a turn or a one-handed wave: their mirror is another kind.
+            same = (self.pair_kind[:, 0] == self.pair_kind[:, 1]) & (self.pair_kind[:, 0] >= 0)
+            better = same[:, None] & (best[:, ::-1] > best)
+            best, idx = np.where(better, best[:, ::-1], best), np.where(better, idx[:, ::-1], idx)
+        return best, idx
 
     def control_fit(self, target: np.ndarray, mask: np.ndarray, length: int, stride: int = 4,
                     clips: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -598,9 +608,14 @@ class RetrievalBank:
         controlled = mask is not None and bool(np.asarray(mask)[:length].any())
         path = pelvis_path(np.asarray(target), np.asarray(mask), length) if controlled else None
         if not controlled:
-            found = self.query(text_emb, k=k, min_length=length + 1, margin=margin, prompt=prompt)
-            return [Start(m.clip, m.mirror, None, None, m.score, m.caption, {})
-                    for m in found if m.score >= found[0].score - margin]
+            found = self.query(text_emb, k=2 * k, min_length=length + 1, margin=margin, prompt=prompt)
+            found = [m for m in found if m.score >= found[0].score - margin]
+            # each clip once before any twice (a mirror image of a wave both hands is the same
+            # wave): variations taken in turn go through the clips before their mirror images
+            seen: set[int] = set()
+            first = [m.clip not in seen and not seen.add(m.clip) for m in found]
+            found = [m for m, f in zip(found, first) if f] + [m for m, f in zip(found, first) if not f]
+            return [Start(m.clip, m.mirror, None, None, m.score, m.caption, {}) for m in found[:k]]
         text, caption = self.text_scores(text_emb, prompt)
         # The prompt chooses what kind of motion; the control, which of those: only clips close
         # to the best caption compete on fit (measured: a free-for-all put a dance under

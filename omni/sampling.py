@@ -21,9 +21,10 @@ from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 from omni.guidance import GUIDANCE_PRESETS, RuleGuidance, make_guidance
+from omni.motion.skeleton import FPS
 
 __all__ = ["SamplingConfig", "SAMPLING_PRESETS", "OVERRIDES", "SAMPLERS", "INITS", "DEFAULT_INIT_STRENGTH",
-           "DEFAULT_FREE_INIT_STRENGTH"]
+           "DEFAULT_FREE_INIT_STRENGTH", "DEFAULT_FREE_EDIT_HZ"]
 
 SAMPLERS = ("ddpm", "ddim")
 INITS = ("noise", "retrieval", "auto")   # auto: retrieval when the model ships a bank, else noise
@@ -34,6 +35,11 @@ DEFAULT_INIT_STRENGTH = 0.5              # a retrieval start is noised to this s
 # 0.926; a control keeps 0.5: at 0.2 in-betweening's error beside its keys 6.4 -> 15.0 cm
 # (benchmarks/control_quality.py default_strength0.2)
 DEFAULT_FREE_INIT_STRENGTH = 0.2
+# ... whose network edit of the clip (x0 − the clip) is low-passed to this frequency (Hz): the
+# clip's own faster motion stays. The network damps a real wave's flicks at any noise level (start
+# windows pass the wave probes 95 %, the samples made from them 86 %); its slow edits stay.
+# Side by side: docs/RESULTS.md (quality report, benchmarks/retrieval.py --edit-off).
+DEFAULT_FREE_EDIT_HZ: float | None = 1.0
 MAX_STEPS = 1000
 
 # generate() override -> the guidance field it sets (None: a SamplingConfig field or a run option)
@@ -49,16 +55,16 @@ OVERRIDES: dict[str, str | None] = {
     "guidance_fill_gaps": "fill_gaps", "guidance_warm_start": "warm_start",
     "guidance_root_height_scale": "root_height_scale",
     "realism": None, "foot_cleanup": None, "init": None, "init_strength": None, "free_init_strength": None,
-    "init_fit": None,
+    "free_edit_hz": None, "init_fit": None,
     "route_legs": None, "still_legs": None, "gait_legs": None,
 }
 # SamplingConfig fields only a retrieval start reads, with their defaults (the only values they may
 # have with init="noise", where they do nothing)
-RETRIEVAL_ONLY: dict[str, float | bool] = {
-    "init_strength": DEFAULT_INIT_STRENGTH, "free_init_strength": DEFAULT_FREE_INIT_STRENGTH, "init_fit": True,
-    "route_legs": True, "still_legs": True, "gait_legs": True}
-_OWN = ("cfg_scale", "sampler", "eta", "realism", "init", "init_strength", "free_init_strength", "init_fit",
-        "route_legs", "still_legs", "gait_legs")   # SamplingConfig fields
+RETRIEVAL_ONLY: dict[str, float | bool | None] = {
+    "init_strength": DEFAULT_INIT_STRENGTH, "free_init_strength": DEFAULT_FREE_INIT_STRENGTH,
+    "free_edit_hz": DEFAULT_FREE_EDIT_HZ, "init_fit": True, "route_legs": True, "still_legs": True, "gait_legs": True}
+_OWN = ("cfg_scale", "sampler", "eta", "realism", "init", "init_strength", "free_init_strength", "free_edit_hz",
+        "init_fit", "route_legs", "still_legs", "gait_legs")   # SamplingConfig fields
 
 
 def _number(value: Any, name: str) -> float:
@@ -78,6 +84,9 @@ class SamplingConfig:
     init: Literal["noise", "retrieval", "auto"] = "auto"
     init_strength: float = DEFAULT_INIT_STRENGTH   # retrieval / auto only
     free_init_strength: float = DEFAULT_FREE_INIT_STRENGTH   # the same for a sample without any control
+    # retrieval / auto: a sample without any control keeps its clip's motion faster than this (Hz;
+    # None: the network's whole output)
+    free_edit_hz: float | None = DEFAULT_FREE_EDIT_HZ
     init_fit: bool = True               # retrieval / auto: the control, not only the prompt, picks the clip
     # retrieval / auto: a start that is a real walk laid onto the pelvis route keeps its legs (they
     # are inpainted while the network makes the rest of the body for the prompt around them),
@@ -112,6 +121,11 @@ class SamplingConfig:
             if isinstance(default, bool):
                 if not isinstance(value, bool):
                     raise ValueError(f"{name}: must be True or False, got {value!r}")
+            elif name == "free_edit_hz":
+                if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
+                                          or not 0 < value < FPS / 2):
+                    raise ValueError(f"{name}: must be None or a frequency in Hz below the Nyquist "
+                                     f"frequency {FPS / 2:g}, got {value!r}")
             elif isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= 1:
                 raise ValueError(f"{name}: must be a number in (0, 1], got {value!r}")
             if self.init == "noise" and value != default:
@@ -153,7 +167,7 @@ class SamplingConfig:
     def to_dict(self) -> dict[str, Any]:
         return {"steps": self.steps, "sampler": self.sampler, "cfg_scale": self.cfg_scale, "eta": self.eta,
                 "init": self.init, "init_strength": self.init_strength, "free_init_strength": self.free_init_strength,
-                "init_fit": self.init_fit,
+                "free_edit_hz": self.free_edit_hz, "init_fit": self.init_fit,
                 "route_legs": self.route_legs, "still_legs": self.still_legs, "gait_legs": self.gait_legs,
                 "realism": self.realism,
                 "guidance": None if self.guidance is None else self.guidance.to_dict()}

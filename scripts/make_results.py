@@ -2,7 +2,7 @@
 
     PYTHONPATH=. .venv/bin/python scripts/make_results.py
 
-Reads docs/results/{bench_sampling,control_quality,retrieval,training_curve,cfg_scale,results}.json and
+Reads docs/results/{bench_sampling,control_quality,retrieval,training_curve,cfg_scale,variations,results}.json and
 docs/results/quality/quality.json when present; a missing file leaves its section out and says so.
 Each section names the command that produced its JSON, so every table can be reproduced.
 """
@@ -190,6 +190,23 @@ def sweep_section(d: dict) -> list[str]:
     return out + [""]
 
 
+def variations_section(d: dict) -> list[str]:
+    """benchmarks/variations.py: how different the studio's variations of one prompt are."""
+    s = d["summary"]
+    out = ["## Variations of one prompt", "",
+           f"`.venv/bin/python {d['command'].removeprefix('python ')}` — every user prompt of every label, "
+           f"{d['variations']} variations of one request ({d['seconds']:g} s, no control, preset `{d['preset']}`): "
+           "the retrieval starts they took, their mean pairwise distance per joint (from the first frame's pelvis "
+           f"on the floor), the share of pairs closer than {d['same_m'] * 100:g} cm (one motion twice to a viewer) "
+           f"and the probes. Over {s['prompts']} prompts: {_f(s['distinct_starts'], 2)} distinct starts of "
+           f"{d['variations']}, {_f(100 * s['one_start_share'], 0)} % of prompts with one start only, diversity "
+           f"{_f(s['diversity_m'], 3)} m, near copies {_f(s['near_copies'], 2)}, probes {_f(s['probe_pass'], 2)}.", "",
+           *_header("label", "distinct starts", "diversity (m)", "near copies", "probes")]
+    out += [f"| {lab} | {_f(v['distinct_starts'], 2)} | {_f(v['diversity_m'], 3)} | {_f(v['near_copies'], 2)} | "
+            f"{_f(v['probe_pass'], 2)} |" for lab, v in d["labels"].items()]
+    return out + [""]
+
+
 def kept_legs_section(d: dict) -> list[str]:
     """benchmarks/kept_legs.py: standing (``still_legs``) or gait (``gait_legs``) labels, the
     start's legs kept or the network's."""
@@ -354,7 +371,7 @@ def main() -> None:
     for name, fn in (("bench_sampling.json", speed_section), ("control_quality.json", control_section),
                      ("retrieval.json", retrieval_section), ("training_curve.json", curve_section),
                      ("denoise_floor.json", floor_section), ("still_legs.json", kept_legs_section),
-                     ("gait_legs.json", kept_legs_section),
+                     ("gait_legs.json", kept_legs_section), ("variations.json", variations_section),
                      ("cfg_scale.json", cfg_section),
                      ("sampler_sweep.json", sweep_section),
                      ("benchmarks/results/load.json", load_section),

@@ -355,7 +355,9 @@ def test_metrics_overlay_shows_spike_and_neighbour_measures() -> None:
     rec["settings"] = {"init": "retrieval", "init_strength": 0.5,
                        "retrieved": [{"caption": "a person kicks high.", "kind": "kick", "mirrored": True}]}
     assert ("Variation 1 started from a real clip (kick, mirrored): “a person kicks high.”, noised to 50 % "
-            "of the steps") in metrics_markdown(rec)
+            "of the steps and made new by the model.") in metrics_markdown(rec)
+    rec["settings"]["retrieved"][0]["edit_hz"] = 1.0                  # no control: the clip's fast motion kept
+    assert "made new by the model; its motion faster than 1 Hz is the clip's" in metrics_markdown(rec)
     rec["metrics"] = [{"num_keyframes": 0, "mean_error_m": None, "max_error_m": None, "foot_skating_ratio": 0.1}]
     assert "spike" not in metrics_markdown(rec)          # an engine without the measures: no empty columns
 

@@ -118,6 +118,10 @@ def test_quality_report_schema_on_a_tiny_run(probe_data, tiny_evaluator, tmp_pat
     every = data["realism"]["walk"]["real_every_style"]
     assert every["num_clips"] == len(walks) and every["accel_m_s2"] == pytest.approx(
         np.mean([mean_acceleration(load_joints(probe_data, c.clip_id))[0] for c in walks]))
+    from omni.eval.probes import run_probe
+
+    assert data["probes"]["walk"]["real_every_style_pass_rate"] == pytest.approx(
+        np.mean([run_probe("walk", load_joints(probe_data, c.clip_id)).passed for c in walks]))
     assert data["realism"]["kick"]["real_every_style"] is None
     summary = data["summary"]
     assert summary["labels_compared_every_style"] == sum(v["real_every_style"] is not None

@@ -93,12 +93,14 @@ def test_the_kind_classifier_keeps_the_sides_apart(pipe_and_bank, tmp_path: Path
 
 
 def test_named_side_reads_one_side_only():
-    from omni.data.captions import named_side, swap_sides
+    from omni.data.captions import mentions_side, named_side, swap_sides
 
     assert named_side("a man walks ahead, angling off to his left") == "left"
     assert named_side("Waves the RIGHT hand") == "right" and named_side("drifts leftwards") == "left"
     assert named_side("turns left, then right") is None and named_side("a person bows") is None
     assert named_side("jumps right away") is None and named_side("a bright light, rightly so") is None
+    assert mentions_side("turns left, then right") and mentions_side("drifts leftwards")
+    assert not mentions_side("a person bows") and not mentions_side("jumps right away")
     for text in ("waves the left hand", "walks forward and drifts right"):
         assert named_side(swap_sides(text)) != named_side(text) is not None
 
@@ -195,6 +197,49 @@ def test_a_caption_of_the_other_side_is_ruled_out(pipe_and_bank):
     for m in bank.query(q, k=3, prompt=prompt):
         assert bank.caption_side[bank.captions.index(m.caption)] != "right", m.caption
 
+
+
+def test_a_mirror_twin_is_as_relevant_to_a_prompt_naming_no_side(pipe_and_bank):
+    """A clip and its mirror image of one kind score alike for a prompt that mentions no side
+    (their captions were drawn apart), each the better of the two; twins of two kinds (a left and
+    a right wave) and any pair for a prompt naming a side keep their own captions' scores."""
+    pipe, bank, _, _ = pipe_and_bank
+    same = (bank.pair_kind[:, 0] == bank.pair_kind[:, 1]) & (bank.pair_kind[:, 0] >= 0)
+    assert same.any() and not same.all(), "the tiny dataset has symmetric and sided kinds"
+
+    def own(prompt):   # each pair's best caption of its own
+        q = pipe.text_encoder.encode([prompt])[0]
+        scores, out = bank.caption_scores(q, prompt), np.full((len(bank), 2), -np.inf)
+        np.maximum.at(out, (bank.caption_clip, bank.caption_mirror.astype(int)), scores)
+        return q, out
+
+    q, mine = own("a person bows")
+    shared, idx = bank.text_scores(q, "a person bows")
+    best = np.maximum(mine[:, 0], mine[:, 1])[:, None]
+    assert np.allclose(shared, np.where(same[:, None], best, mine))
+    assert np.allclose(shared, bank.caption_scores(q, "a person bows")[idx])   # the caption it was given
+    q, mine = own("a person waves the left hand")
+    assert np.allclose(bank.text_scores(q, "a person waves the left hand")[0], mine)
+
+
+def test_variations_start_from_the_starts_in_turn(pipe_and_bank):
+    """Variation i starts from the (seed + i)-th of the prompt's starts (cycling), so variations
+    cover them and seed 0 takes the best; as before, variation i is the run of seed + i alone."""
+    from omni.pipeline import RETRIEVAL_MARGIN
+
+    pipe, bank, _, _ = pipe_and_bank
+    pipe.retrieval_bank = bank
+    try:
+        for prompt in bank.captions[:: max(1, len(bank.captions) // 8)]:
+            starts = bank.starts(pipe.text_encoder.encode([prompt])[0], 40, margin=RETRIEVAL_MARGIN, prompt=prompt)
+            _, report = pipe.retrieval_init(prompt, 40, 3, 5, 40)
+            assert [(r["clip"], r["mirrored"]) for r in report] == [
+                (bank.clip_ids[starts[k % len(starts)].clip], starts[k % len(starts)].mirror) for k in (5, 6, 7)]
+            assert pipe.retrieval_init(prompt, 40, 1, 6, 40)[1] == report[1:2]
+        assert max(len(bank.starts(pipe.text_encoder.encode([p])[0], 40, margin=RETRIEVAL_MARGIN, prompt=p))
+                   for p in bank.captions) >= 2
+    finally:
+        pipe.retrieval_bank = None
 
 
 def test_a_caption_of_the_other_number_of_hands_is_ruled_out(pipe_and_bank):
@@ -329,3 +374,26 @@ def test_a_control_picks_the_clip_that_already_meets_it(pipe_and_bank):
     joints, how = bank.window(walk, n, np.random.default_rng(0))
     assert how.startswith("walked") and joints.shape == (n + 1, 22, 3)
     assert np.allclose(joints[n - 1, 0, [0, 2]], [0.0, 1.5])
+
+
+def test_a_free_sample_keeps_its_clips_fast_motion():
+    """free_edit_hz: a sample with no control is its start plus the network's edit low-passed
+    (the edit's spectrum above twice the cutoff is gone, below it kept); a controlled sample,
+    or free_edit_hz None, is the network's output; each report entry says which."""
+    from omni.guidance import GUIDED_FEATURES
+    from omni.pipeline import OmniControlPipeline
+
+    g = torch.Generator().manual_seed(0)
+    start, x0 = torch.randn(2, 80, 263, generator=g), torch.randn(2, 80, 263, generator=g)
+    report = [{}, {}]
+    out = OmniControlPipeline._free_edit(x0, start, report, [80, 60], {"free_edit_hz": 1.0}, [False, True])
+    assert [r["edit_hz"] for r in report] == [1.0, None]
+    assert torch.equal(out[1], x0[1]) and torch.equal(out[0, :, GUIDED_FEATURES:], x0[0, :, GUIDED_FEATURES:])
+    power = lambda e: torch.fft.rfft(e, dim=0).abs() ** 2                     # noqa: E731
+    freq = torch.fft.rfftfreq(80, 1 / 20)
+    kept = power(out[0, :, :GUIDED_FEATURES] - start[0, :, :GUIDED_FEATURES])
+    whole = power(x0[0, :, :GUIDED_FEATURES] - start[0, :, :GUIDED_FEATURES])
+    assert kept[freq > 2.0].sum() < 0.01 * whole[freq > 2.0].sum()
+    assert kept[freq < 0.3].sum() > 0.5 * whole[freq < 0.3].sum()
+    untouched = OmniControlPipeline._free_edit(x0, start, [{}, {}], [80, 80], {"free_edit_hz": None}, [False, False])
+    assert torch.equal(untouched, x0)

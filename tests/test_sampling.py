@@ -68,6 +68,9 @@ def test_a_config_refuses_what_its_rule_ignores() -> None:
         ({"init": "noise", "free_init_strength": 0.3}, "free_init_strength: only a retrieval start reads it"),
         ({"free_init_strength": 0.0}, "free_init_strength: must be a number in"),
         ({"gait_legs": "yes"}, "gait_legs: must be True or False"),
+        ({"init": "noise", "free_edit_hz": None}, "free_edit_hz: only a retrieval start reads it"),
+        ({"free_edit_hz": 10.0}, "free_edit_hz: must be None or a frequency in Hz below the Nyquist"),
+        ({"free_edit_hz": True}, "free_edit_hz: must be None or a frequency"),
     ]:
         with pytest.raises(ValueError, match=message):
             default.with_overrides(**overrides)

@@ -135,8 +135,10 @@ def metrics_markdown(rec: dict[str, Any]) -> str:
         if used.get("legs_kept") and not used.get("walked"):
             how += ", its standing legs kept" if used.get("stands") else ", its stepping legs kept"
         strength = settings.get("init_strength_used", settings.get("init_strength", 0))
+        detail = (f"; its motion faster than {float(used['edit_hz']):g} Hz is the clip's (the model's edit is slower)"
+                  if used.get("edit_hz") else "")
         lines.append(f"\nVariation {i + 1} started from a real clip ({kind}{how}): “{_md(str(used.get('caption', '')))}”, "
-                     f"noised to {100 * float(strength):.0f} % of the steps and made new by the model.")
+                     f"noised to {100 * float(strength):.0f} % of the steps and made new by the model{detail}.")
     metrics = rec["metrics"]
     columns = [c for c in METRIC_COLUMNS if any(c[0] in m for m in metrics)]
     lines += ["", "| measure | " + " | ".join(f"var. {i + 1}" for i in range(len(metrics))) + " |",

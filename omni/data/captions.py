@@ -51,13 +51,23 @@ def swap_sides(text: str) -> str:
     return re.sub(r"\b([Ll]eft|[Rr]ight)((?:wards?)?)\b", repl, text)
 
 
-def named_side(text: str) -> str | None:
-    """``"left"`` or ``"right"`` when ``text`` names that side and not the other (the words
-    :func:`swap_sides` swaps, any case; "right away / now" is no side), else None
-    ("turns left, then right" names no one side)."""
+def _sides(text: str) -> set[str]:
+    """The sides ``text`` names ("left" / "right": the words :func:`swap_sides` swaps, any case;
+    "right away / now" is no side)."""
     text = re.sub(r"\bright (?:away|now)\b", " ", text, flags=re.IGNORECASE)
-    sides = {m.lower() for m in re.findall(r"\b(left|right)(?:wards?)?\b", text, flags=re.IGNORECASE)}
+    return {m.lower() for m in re.findall(r"\b(left|right)(?:wards?)?\b", text, flags=re.IGNORECASE)}
+
+
+def named_side(text: str) -> str | None:
+    """``"left"`` or ``"right"`` when ``text`` names that side and not the other, else None
+    ("turns left, then right" names no one side)."""
+    sides = _sides(text)
     return sides.pop() if len(sides) == 1 else None
+
+
+def mentions_side(text: str) -> bool:
+    """Whether ``text`` names any side ("turns left, then right" does)."""
+    return bool(_sides(text))
 
 
 _BOTH_HANDS = re.compile(r"\b(?:both|two)(?: of (?:his|her|their))? (?:hands|arms)\b|\bboth-handed\b|\btwo-handed\b",
@@ -470,7 +480,7 @@ def motion_kind(entry: dict, mirrored: bool) -> str | None:
     return mirrored_content(content) if mirrored else content
 
 
-__all__: Sequence[str] = ("captions_for", "pos_tokens", "humanml_text_line", "swap_sides", "named_side", "named_styles",
-                          "caption_styles",
+__all__: Sequence[str] = ("captions_for", "pos_tokens", "humanml_text_line", "swap_sides", "named_side", "mentions_side",
+                          "named_styles", "caption_styles",
                           "infer_dataset", "mirrored_content", "motion_kind", "cmu_action", "CMU_ACTION_WORDS",
                           "all_labels", "CONTENT_PHRASES", "STYLE_PHRASES", "STYLES")

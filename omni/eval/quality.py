@@ -419,18 +419,23 @@ def evaluator_metrics(gen: Generator, data: Path, clips: Sequence[Clip], evaluat
             "r_precision_pools": len(items) // R_PRECISION_POOL if len(items) >= R_PRECISION_POOL else 1}
 
 
-def every_style_accel(data: Path, clips: Sequence[Clip], labels: Sequence[str]) -> dict[str, dict[str, float]]:
-    """label -> ``{"accel_m_s2", "num_clips"}``: the mean acceleration of every clip of the label,
-    all splits. Why beside the test split's: a Bandai label's 4 test takes are 2 of its ~15
-    styles (bye: active and happy, 1.7 m/s², its train takes 1.2; byebye: chimpira and feminine,
-    0.6, its train takes 2.1), so an unstyled prompt's motion compared with them alone reads as
-    2.9x too much where it is 0.8x the label's takes."""
+def every_style_reference(data: Path, clips: Sequence[Clip], labels: Sequence[str]) -> dict[str, dict[str, float]]:
+    """label -> ``{"accel_m_s2", "probe_pass_rate", "num_clips"}``: the mean acceleration of every
+    clip of the label, all splits, and the share of them its probe passes. Why beside the test
+    split's: a Bandai label's 4 test takes are 2 of its ~15 styles (bye: active and happy, 1.7
+    m/s², its train takes 1.2; byebye: chimpira and feminine, 0.6, its train takes 2.1), so an
+    unstyled prompt's motion compared with them alone reads as 2.9x too much where it is 0.8x the
+    label's takes; and a probe calibrated on them can fail whole styles of real takes (bye: the
+    feminine, not-confident and sad goodbyes, 8 of its 32 takes, meet no wave criterion), so a
+    prompt that asks for such a style ("a woman waves bye-bye") fails it on real motion too."""
     out: dict[str, dict[str, float]] = {}
     for lab in labels:
-        acc = [float(smoothness.mean_acceleration(j)[0]) for c in clips if c.label == lab
-               for j in [load_joints(data, c.clip_id)] if len(j) >= 4]
-        if acc:
-            out[lab] = {"accel_m_s2": float(np.mean(acc)), "num_clips": len(acc)}
+        joints = [j for c in clips if c.label == lab for j in [load_joints(data, c.clip_id)] if len(j) >= 4]
+        if joints:
+            out[lab] = {"accel_m_s2": float(np.mean([smoothness.mean_acceleration(j)[0] for j in joints])),
+                        "probe_pass_rate": float(np.mean([PROBES[lab].check(probe_features(j)).passed
+                                                          for j in joints])),
+                        "num_clips": len(joints)}
     return out
 
 
@@ -452,6 +457,7 @@ def _label_tables(cfg: QualityConfig, real: dict[str, dict[str, Any]], records: 
             "most_failed": sorted(fails.items(), key=lambda kv: -kv[1])[:3],
             "real_pass_rate": ref["real_pass_rate"] if ref else None, "real_split": ref["split"] if ref else None,
             "num_real": ref["num_clips"] if ref else 0,
+            "real_every_style_pass_rate": (every_style or {}).get(lab, {}).get("probe_pass_rate"),
             "adversary_pass_rate": ref["adversary_pass_rate"] if ref else None,
         }
         gen_real = _mean([r["realism"] for r in recs], REALISM_KEYS)
@@ -480,6 +486,9 @@ def _summary(probes: dict[str, Any], realism: dict[str, Any], records: list[dict
         "prompt_pass_rate_worst_label": min(((p["generated_pass_rate"], lab) for lab, p in probes.items()
                                              if p["generated_pass_rate"] is not None), default=None),
         "real_pass_rate_label_mean": float(np.mean(reals)) if reals else None,
+        "real_every_style_pass_rate_worst_label": min(((p["real_every_style_pass_rate"], lab) for lab, p
+                                                       in probes.items() if p.get("real_every_style_pass_rate")
+                                                       is not None), default=None),
         # within 1.3x either way: a motion that barely moves is as far from real as one that jitters
         "labels_within_1_3x_real_accel": int(sum(1 / 1.3 <= r <= 1.3 for r in ratios)),
         "labels_compared": len(ratios),
@@ -562,7 +571,7 @@ def run_quality(pipe: Any, data: str | Path, cfg: QualityConfig, evaluator: Any 
         ev = evaluator_metrics(gen, data, clips, evaluator, cfg, bar)
     timings["evaluator_s"] = time.time() - t0
     bar.close()
-    probes, realism = _label_tables(cfg, real, records, every_style_accel(data, clips, cfg.labels))
+    probes, realism = _label_tables(cfg, real, records, every_style_reference(data, clips, cfg.labels))
     for lab in cfg.labels:
         recs = [r["passed"] for r in at_default if r["label"] == lab]
         probes[lab]["default_length_pass_rate"] = float(np.mean(recs)) if recs else None

@@ -92,6 +92,9 @@ def to_markdown(result: dict[str, Any], png: str | None = "quality.png") -> str:
             ["worst label", f"{worst[1]}: {_pct(worst[0])}" if worst else "–",
              f"{_samples_and_interval(worst[0], result['probes'][worst[1]]['num_generated'])}"
              if worst and worst[1] in result["probes"] else ""],
+            *([["worst label on real clips of every style", f"{real_worst[1]}: {_pct(real_worst[0])}",
+                "the probes' own reach (section 1)"]] if (real_worst := s.get("real_every_style_pass_rate_worst_label"))
+              else []),
             *([[f"prompt probes passed at the studio's default length ({s['default_length_frames']} frames)",
                 _pct(s["prompt_pass_rate_default_length"]), "every label at that length"]]
               if s.get("prompt_pass_rate_default_length") is not None else []),
@@ -123,20 +126,24 @@ def to_markdown(result: dict[str, Any], png: str | None = "quality.png") -> str:
               f"Each label: {len(next(iter(result['probes'].values()))['prompts']) if result['probes'] else 0} "
               f"hand-written prompts × {cfg['prompt_seeds']} seeds, generated at the median length of the label's "
               "real clips. *Real* is the probe's pass rate on the label's real clips (its calibration, "
-              "≥ 90 % by design); *noise / jitter / frozen* are its pass rates on decoded feature noise, a "
+              "≥ 90 % by design); *real, every style*: on every clip of the label, all splits and styles (a "
+              "style asked for by a prompt, \"a woman waves bye-bye\", can be one the probe fails on real "
+              "takes too); *noise / jitter / frozen* are its pass rates on decoded feature noise, a "
               "standing pose with 5 cm jitter and the real clips frozen on their first / middle frame (0 % by "
               "design). *Generated*: the pass rate, the number of samples and its 90 % Wilson interval.", ""]
     rows = []
     for lab, p in result["probes"].items():
         adv = p["adversary_pass_rate"] or {}
         fails = "; ".join(f"{c} ({n})" for c, n in p["most_failed"]) or "–"
+        every = p.get("real_every_style_pass_rate")
         rows.append([lab, p["summary"], f"{_pct(p['real_pass_rate'])} ({p['num_real']} {p['real_split'] or ''})",
+                     _pct(every) if every is not None else "–",
                      "/".join(_pct(adv.get(k)) for k in ("noise", "jitter", "frozen_start", "frozen_middle")),
                      f"**{_pct(p['generated_pass_rate'])}** "
                      f"({_samples_and_interval(p['generated_pass_rate'], p['num_generated'])})",
                      _pct(p.get("default_length_pass_rate")), fails])
-    lines += _table(["label", "probe", "real", "noise/jitter/frozen", "generated", "at default length",
-                     "most failed criteria"], rows)
+    lines += _table(["label", "probe", "real", "real, every style", "noise/jitter/frozen", "generated",
+                     "at default length", "most failed criteria"], rows)
     lines += ["", "Criteria per probe (all must hold; features in `omni/eval/probes.py`):", ""]
     for lab, p in result["probes"].items():
         lines.append(f"- `{lab}`: " + ", ".join(f"`{c}`" for c in p["criteria"]))
