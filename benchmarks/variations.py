@@ -8,7 +8,9 @@ and per prompt: how many retrieval starts the prompt has (``RetrievalBank.starts
 different ones its variations started from, the mean pairwise distance between the variations
 (per joint, from the first frame's pelvis on the floor), the share of variation pairs closer than
 ``--same-m`` (to a viewer, one motion twice), and the share of variations passing the label's
-probe. Labels and the whole run are summarised the same way.
+probe, and how far the variations are from the real clip windows they started from (per joint:
+0 would be a replay; ``RetrievalBank`` clips are the starts). Labels and the whole run are
+summarised the same way.
 """
 from __future__ import annotations
 
@@ -29,8 +31,10 @@ def _local(j: np.ndarray) -> np.ndarray:
 
 
 def prompt_row(pipe, label: str, prompt: str, args: argparse.Namespace) -> dict:
-    """One prompt's variations: starts, distinct starts, diversity, near-copies, probes."""
+    """One prompt's variations: starts, distinct starts, diversity, near-copies, probes, distance
+    from their starts."""
     from omni.eval.probes import run_probe
+    from omni.motion.representation import features_to_joints
     from omni.pipeline import RETRIEVAL_MARGIN
 
     length = int(round(args.seconds * 20))
@@ -39,11 +43,14 @@ def prompt_row(pipe, label: str, prompt: str, args: argparse.Namespace) -> dict:
     pairs = [(a, b) for a in range(len(joints)) for b in range(a + 1, len(joints))]
     dist = [float(np.linalg.norm(_local(joints[a]) - _local(joints[b]), axis=-1).mean()) for a, b in pairs]
     used = {(r["clip"], r["mirrored"]) for r in res.settings["retrieved"]}
+    init, _ = pipe.retrieval_init(prompt, length, args.variations, args.seed, length)   # the start windows
+    start = features_to_joints(pipe.feature_norm.denormalize(init.numpy()))
     bank = pipe.retrieval_bank
     starts = bank.starts(pipe.text_encoder.encode([prompt])[0], length, margin=RETRIEVAL_MARGIN, prompt=prompt)
     return {"label": label, "prompt": prompt, "starts": len(starts), "distinct_starts": len(used),
             "diversity_m": float(np.mean(dist)), "near_copies": float(np.mean([d < args.same_m for d in dist])),
-            "probe_pass": float(np.mean([run_probe(label, j).passed for j in joints]))}
+            "probe_pass": float(np.mean([run_probe(label, j).passed for j in joints])),
+            "from_start_m": float(np.linalg.norm(joints - start, axis=-1).mean())}
 
 
 def _summary(rows: list[dict]) -> dict:
@@ -52,7 +59,8 @@ def _summary(rows: list[dict]) -> dict:
             "one_start_share": float(np.mean([r["distinct_starts"] == 1 for r in rows])),
             "diversity_m": float(np.mean([r["diversity_m"] for r in rows])),
             "near_copies": float(np.mean([r["near_copies"] for r in rows])),
-            "probe_pass": float(np.mean([r["probe_pass"] for r in rows]))}
+            "probe_pass": float(np.mean([r["probe_pass"] for r in rows])),
+            "from_start_m": float(np.mean([r["from_start_m"] for r in rows]))}
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -70,7 +78,7 @@ def run(args: argparse.Namespace) -> dict:
             r = rows[-1]
             print(f"{lab:12s} {prompt[:44]:44s} starts {r['starts']} used {r['distinct_starts']}  "
                   f"diversity {r['diversity_m']:.3f} m  near copies {r['near_copies']:.2f}  "
-                  f"probes {r['probe_pass']:.2f}", flush=True)
+                  f"probes {r['probe_pass']:.2f}  from start {r['from_start_m']:.3f} m", flush=True)
     return {"checkpoint": args.checkpoint, "preset": args.preset, "seconds": args.seconds, "seed": args.seed,
             "variations": args.variations, "same_m": args.same_m, "rows": rows,
             "labels": {lab: _summary([r for r in rows if r["label"] == lab]) for lab in labels},
@@ -93,7 +101,8 @@ def main() -> None:
     report = {"command": "python benchmarks/variations.py " + " ".join(sys.argv[1:]), **run(args)}
     s = report["summary"]
     print(f"all: distinct starts {s['distinct_starts']:.2f} of {args.variations}, one start {s['one_start_share']:.2f}, "
-          f"diversity {s['diversity_m']:.3f} m, near copies {s['near_copies']:.2f}, probes {s['probe_pass']:.2f}")
+          f"diversity {s['diversity_m']:.3f} m, near copies {s['near_copies']:.2f}, probes {s['probe_pass']:.2f}, "
+          f"from start {s['from_start_m']:.3f} m")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(report, indent=1) + "\n")

@@ -583,12 +583,12 @@ class OmniControlPipeline:
         entry gets ``edit_hz`` (the cutoff, or None where the whole output is the network's).
 
         Why: from a clip noised to a fifth of the steps the network keeps the layout and remakes
-        the detail, and it damps what is fast and small: the start windows of the quality
-        report's wave, goodbye and dance prompts pass their probes 95 % (22 labels x 4 user
-        prompts x 8 seeds), the samples made from them 86 %; bye 1.00 -> 0.75, wave both hands
-        0.88 -> 0.59 (the hands come up, then wave once). What the network changes slowly (the
-        pose, the timing, an arm's height) stays its own. A controlled sample's edit is the
-        control's and stays whole."""
+        the detail, and it damps what is fast and small and trembles where the clip rests (a
+        3-4 Hz tremor of a few millimetres on a resting hand): the quality report's user prompts
+        (22 labels x 4 x 8 seeds) passed their probes 91 % with its whole edit, 96 % with it
+        low-passed to 0.5 Hz (wave both hands 0.38 -> 0.94: the hands came up, then waved once).
+        What the network changes slowly (the pose, an arm's height) stays its own. A controlled
+        sample's edit is the control's and stays whole."""
         if init_x0 is None or report is None:
             return x0
         hz, out = settings["free_edit_hz"], x0.clone()

@@ -36,10 +36,12 @@ DEFAULT_INIT_STRENGTH = 0.5              # a retrieval start is noised to this s
 # (benchmarks/control_quality.py default_strength0.2)
 DEFAULT_FREE_INIT_STRENGTH = 0.2
 # ... whose network edit of the clip (x0 − the clip) is low-passed to this frequency (Hz): the
-# clip's own faster motion stays. The network damps a real wave's flicks at any noise level (start
-# windows pass the wave probes 95 %, the samples made from them 86 %); its slow edits stay.
-# Side by side: docs/RESULTS.md (quality report, benchmarks/retrieval.py --edit-off).
-DEFAULT_FREE_EDIT_HZ: float | None = 1.0
+# clip's own faster motion stays. Whole, the edit damps a real wave's flicks and adds a 3-4 Hz
+# tremor to resting hands. User prompts, 22 labels x 4 x 8 seeds: probes 0.913 whole, 0.940 at
+# 1 Hz, 0.957 at 0.5, 0.959 at 0.25 (wave both hands 0.38 / 0.69 / 0.94 / 0.94); 0.5 keeps more
+# of the network's own edit at the same gain. Side by side: docs/RESULTS.md (benchmarks/retrieval.py
+# --edit-off).
+DEFAULT_FREE_EDIT_HZ: float | None = 0.5
 MAX_STEPS = 1000
 
 # generate() override -> the guidance field it sets (None: a SamplingConfig field or a run option)

@@ -200,10 +200,13 @@ def variations_section(d: dict) -> list[str]:
            f"on the floor), the share of pairs closer than {d['same_m'] * 100:g} cm (one motion twice to a viewer) "
            f"and the probes. Over {s['prompts']} prompts: {_f(s['distinct_starts'], 2)} distinct starts of "
            f"{d['variations']}, {_f(100 * s['one_start_share'], 0)} % of prompts with one start only, diversity "
-           f"{_f(s['diversity_m'], 3)} m, near copies {_f(s['near_copies'], 2)}, probes {_f(s['probe_pass'], 2)}.", "",
-           *_header("label", "distinct starts", "diversity (m)", "near copies", "probes")]
+           f"{_f(s['diversity_m'], 3)} m, near copies {_f(s['near_copies'], 2)}, probes {_f(s['probe_pass'], 2)}, "
+           f"{_f(s['from_start_m'], 3)} m per joint from the real clips they started from (*from start*: 0 "
+           "would be a replay; a text-only sample is its clip re-made at a fifth of the noise, so short "
+           "gestures stay within millimetres of it).", "",
+           *_header("label", "distinct starts", "diversity (m)", "near copies", "probes", "from start (m)")]
     out += [f"| {lab} | {_f(v['distinct_starts'], 2)} | {_f(v['diversity_m'], 3)} | {_f(v['near_copies'], 2)} | "
-            f"{_f(v['probe_pass'], 2)} |" for lab, v in d["labels"].items()]
+            f"{_f(v['probe_pass'], 2)} | {_f(v['from_start_m'], 3)} |" for lab, v in d["labels"].items()]
     return out + [""]
 
 

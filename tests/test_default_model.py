@@ -7,7 +7,7 @@ import torch
 
 from omni.checkpoint import DEFAULT_CHECKPOINT_DIR
 from omni.pipeline import OmniControlPipeline
-from omni.sampling import DEFAULT_FREE_INIT_STRENGTH, DEFAULT_INIT_STRENGTH
+from omni.sampling import DEFAULT_FREE_EDIT_HZ, DEFAULT_FREE_INIT_STRENGTH, DEFAULT_INIT_STRENGTH
 
 
 @pytest.fixture(scope="module")
@@ -150,7 +150,7 @@ def test_a_standing_prompt_keeps_its_start_s_still_legs(pipe):
         return float(np.linalg.norm(legs[2:] - 2 * legs[1:-1] + legs[:-2], axis=-1).mean() * 20 ** 2)
 
     prompt = "someone puts the right arm up"
-    still, free = _legs_kept_or_not(pipe, prompt, "still_legs")
+    still, free = _legs_kept_or_not(pipe, prompt, "still_legs", free_edit_hz=None)   # the network's legs
     assert still.settings["retrieved"][0]["stands"]
     assert legs_accel(still.joints[0]) < 0.5 * legs_accel(free.joints[0]), (legs_accel(still.joints[0]),
                                                                            legs_accel(free.joints[0]))
@@ -205,7 +205,7 @@ def test_a_free_sample_keeps_its_clips_flicks_not_the_networks_tremor(pipe):
     prompt, length, seed = "a woman waves bye-bye with one hand", 134, 2
     kept = pipe.generate(prompt, length=length, seed=seed, preset="default")
     whole = pipe.generate(prompt, length=length, seed=seed, preset="default", free_edit_hz=None)
-    assert kept.settings["retrieved"][0]["edit_hz"] == kept.settings["free_edit_hz"] == 1.0
+    assert kept.settings["retrieved"][0]["edit_hz"] == kept.settings["free_edit_hz"] == DEFAULT_FREE_EDIT_HZ
     assert whole.settings["retrieved"][0]["edit_hz"] is None
     init, _ = pipe.retrieval_init(prompt, length, 1, seed, length)
     start = features_to_joints(pipe.feature_norm.denormalize(init[0, :length].numpy()))
