@@ -8,8 +8,9 @@ and per prompt: how many retrieval starts the prompt has (``RetrievalBank.starts
 different ones its variations started from, the mean pairwise distance between the variations
 (per joint, from the first frame's pelvis on the floor), the share of variation pairs closer than
 ``--same-m`` (to a viewer, one motion twice), and the share of variations passing the label's
-probe, and how far the variations are from the real clip windows they started from (per joint:
-0 would be a replay; ``RetrievalBank`` clips are the starts). Labels and the whole run are
+probe, how far the variations are from the real clip windows they started from (per joint: 0
+would be a replay) and their mean joint acceleration over those windows' (1: they move as
+the real clips they came from). Labels and the whole run are
 summarised the same way.
 """
 from __future__ import annotations
@@ -34,6 +35,7 @@ def prompt_row(pipe, label: str, prompt: str, args: argparse.Namespace) -> dict:
     """One prompt's variations: starts, distinct starts, diversity, near-copies, probes, distance
     from their starts."""
     from omni.eval.probes import run_probe
+    from omni.eval.smoothness import mean_acceleration
     from omni.motion.representation import features_to_joints
     from omni.pipeline import RETRIEVAL_MARGIN
 
@@ -50,7 +52,8 @@ def prompt_row(pipe, label: str, prompt: str, args: argparse.Namespace) -> dict:
     return {"label": label, "prompt": prompt, "starts": len(starts), "distinct_starts": len(used),
             "diversity_m": float(np.mean(dist)), "near_copies": float(np.mean([d < args.same_m for d in dist])),
             "probe_pass": float(np.mean([run_probe(label, j).passed for j in joints])),
-            "from_start_m": float(np.linalg.norm(joints - start, axis=-1).mean())}
+            "from_start_m": float(np.linalg.norm(joints - start, axis=-1).mean()),
+            "accel_vs_start": float(mean_acceleration(joints).mean() / mean_acceleration(start).mean())}
 
 
 def _summary(rows: list[dict]) -> dict:
@@ -60,7 +63,8 @@ def _summary(rows: list[dict]) -> dict:
             "diversity_m": float(np.mean([r["diversity_m"] for r in rows])),
             "near_copies": float(np.mean([r["near_copies"] for r in rows])),
             "probe_pass": float(np.mean([r["probe_pass"] for r in rows])),
-            "from_start_m": float(np.mean([r["from_start_m"] for r in rows]))}
+            "from_start_m": float(np.mean([r["from_start_m"] for r in rows])),
+            "accel_vs_start": float(np.mean([r["accel_vs_start"] for r in rows]))}
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -78,7 +82,8 @@ def run(args: argparse.Namespace) -> dict:
             r = rows[-1]
             print(f"{lab:12s} {prompt[:44]:44s} starts {r['starts']} used {r['distinct_starts']}  "
                   f"diversity {r['diversity_m']:.3f} m  near copies {r['near_copies']:.2f}  "
-                  f"probes {r['probe_pass']:.2f}  from start {r['from_start_m']:.3f} m", flush=True)
+                  f"probes {r['probe_pass']:.2f}  from start {r['from_start_m']:.3f} m  accel / start's "
+                  f"{r['accel_vs_start']:.2f}", flush=True)
     return {"checkpoint": args.checkpoint, "preset": args.preset, "seconds": args.seconds, "seed": args.seed,
             "variations": args.variations, "same_m": args.same_m, "rows": rows,
             "labels": {lab: _summary([r for r in rows if r["label"] == lab]) for lab in labels},
@@ -102,7 +107,7 @@ def main() -> None:
     s = report["summary"]
     print(f"all: distinct starts {s['distinct_starts']:.2f} of {args.variations}, one start {s['one_start_share']:.2f}, "
           f"diversity {s['diversity_m']:.3f} m, near copies {s['near_copies']:.2f}, probes {s['probe_pass']:.2f}, "
-          f"from start {s['from_start_m']:.3f} m")
+          f"from start {s['from_start_m']:.3f} m, accel / start's {s['accel_vs_start']:.2f}")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(report, indent=1) + "\n")

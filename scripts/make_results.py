@@ -203,10 +203,15 @@ def variations_section(d: dict) -> list[str]:
            f"{_f(s['diversity_m'], 3)} m, near copies {_f(s['near_copies'], 2)}, probes {_f(s['probe_pass'], 2)}, "
            f"{_f(s['from_start_m'], 3)} m per joint from the real clips they started from (*from start*: 0 "
            "would be a replay; a text-only sample is its clip re-made at a fifth of the noise, so short "
-           "gestures stay within millimetres of it).", "",
-           *_header("label", "distinct starts", "diversity (m)", "near copies", "probes", "from start (m)")]
+           "gestures stay within millimetres of it), and their mean joint acceleration "
+           f"{_f(s['accel_vs_start'], 2)}× their starts' (*accel / start's*: they move as the real clips they "
+           "came from, so a label whose acceleration is off the real test takes' in the quality report has "
+           "starts that are: plain-style clips, calmer than the label's styled takes).", "",
+           *_header("label", "distinct starts", "diversity (m)", "near copies", "probes", "from start (m)",
+                    "accel / start's")]
     out += [f"| {lab} | {_f(v['distinct_starts'], 2)} | {_f(v['diversity_m'], 3)} | {_f(v['near_copies'], 2)} | "
-            f"{_f(v['probe_pass'], 2)} | {_f(v['from_start_m'], 3)} |" for lab, v in d["labels"].items()]
+            f"{_f(v['probe_pass'], 2)} | {_f(v['from_start_m'], 3)} | {_f(v['accel_vs_start'], 2)} |"
+            for lab, v in d["labels"].items()]
     return out + [""]
 
 
