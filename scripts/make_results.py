@@ -205,8 +205,8 @@ def variations_section(d: dict) -> list[str]:
            "would be a replay; a text-only sample is its clip re-made at a fifth of the noise, so short "
            "gestures stay within millimetres of it), and their mean joint acceleration "
            f"{_f(s['accel_vs_start'], 2)}× their starts' (*accel / start's*: they move as the real clips they "
-           "came from, so a label whose acceleration is off the real test takes' in the quality report has "
-           "starts that are: plain-style clips, calmer than the label's styled takes).", "",
+           "came from, so where the quality report finds a label's acceleration off its real test takes', its "
+           "starts are off them as much: plain-style clips beside two styled test takes).", "",
            *_header("label", "distinct starts", "diversity (m)", "near copies", "probes", "from start (m)",
                     "accel / start's")]
     out += [f"| {lab} | {_f(v['distinct_starts'], 2)} | {_f(v['diversity_m'], 3)} | {_f(v['near_copies'], 2)} | "
