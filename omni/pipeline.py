@@ -504,27 +504,25 @@ class OmniControlPipeline:
         guide = SpatialGuidance(gcfg, self.feature_norm, self.hint_norm) if gcfg is not None else None
         generator = sample_generators(seed, b)
         diffusion = self.diffusion(settings["steps"])
-        init_x0, start, known = None, None, None
+        init_x0, start, known, report = None, None, None, None
+        controlled = mask.flatten(1).any(1).tolist()   # per sample
         if settings["init"] == "retrieval":  # each sample from the clip that best matches its text and control
             goals = self.hint_norm.denormalize(hint.cpu()).numpy()   # metres, for the clips' control fit
             fit = settings["init_fit"]
             picks = [self.retrieval_init(text, int(n), 1, int(seed) + i, frames, goals[i, :n] if fit else None,
                                          mask[i, :n].cpu().numpy() if fit else None)
                      for i, (text, n) in enumerate(zip(texts, lens.tolist()))]
-            init_x0 = torch.cat([x for x, _ in picks])
+            init_x0, report = torch.cat([x for x, _ in picks]), [r[0] for _, r in picks]
             # one start for the batch: a batch with any control starts at the control's strength
-            start = self._start_step(settings, diffusion, controlled=bool(mask.any()))
-            known = self._kept_legs(init_x0, [r[0] for _, r in picks], lens.tolist(), settings,
-                                    mask.flatten(1).any(1).tolist())
+            start = self._start_step(settings, diffusion, controlled=any(controlled))
+            known = self._kept_legs(init_x0, report, lens.tolist(), settings, controlled)
         guide_fn = (guide.guide_fn(guide.targets_from_hint(hint, mask), mask, _walked(known))
                     if guide and bool(mask.any()) else None)
         x0 = sample(denoiser, (b, frames, self.config.num_features), diffusion, init=init_x0, start=start,
                     sampler=settings["sampler"], eta=float(settings["eta"]),
                     guide_fn=guide_fn, guide_on="x_t" if gcfg is not None and gcfg.variable == "x_t" else "mean",
                     generator=generator, device=dev, known=known)
-        if init_x0 is not None:
-            x0 = self._free_edit(x0, init_x0, [r[0] for _, r in picks], lens.tolist(), settings,
-                                 mask.flatten(1).any(1).tolist())
+        x0 = self._free_edit(x0, init_x0, report, lens.tolist(), settings, controlled)
         if guide is not None and gcfg.polishes:
             x0 = guide.polish(x0, guide.targets_from_hint(hint, mask), mask, frame_mask)
         if frame_mask is not None:

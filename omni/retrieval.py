@@ -613,8 +613,11 @@ class RetrievalBank:
             # each clip once before any twice (a mirror image of a wave both hands is the same
             # wave): variations taken in turn go through the clips before their mirror images
             seen: set[int] = set()
-            first = [m.clip not in seen and not seen.add(m.clip) for m in found]
-            found = [m for m, f in zip(found, first) if f] + [m for m, f in zip(found, first) if not f]
+            firsts, repeats = [], []
+            for m in found:
+                (repeats if m.clip in seen else firsts).append(m)
+                seen.add(m.clip)
+            found = firsts + repeats
             return [Start(m.clip, m.mirror, None, None, m.score, m.caption, {}) for m in found[:k]]
         text, caption = self.text_scores(text_emb, prompt)
         # The prompt chooses what kind of motion; the control, which of those: only clips close

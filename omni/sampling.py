@@ -65,6 +65,22 @@ OVERRIDES: dict[str, str | None] = {
 RETRIEVAL_ONLY: dict[str, float | bool | None] = {
     "init_strength": DEFAULT_INIT_STRENGTH, "free_init_strength": DEFAULT_FREE_INIT_STRENGTH,
     "free_edit_hz": DEFAULT_FREE_EDIT_HZ, "init_fit": True, "route_legs": True, "still_legs": True, "gait_legs": True}
+
+
+def _real(value: Any) -> bool:
+    return not isinstance(value, bool) and isinstance(value, (int, float))
+
+
+# ... and what each may be: (test, what the error says it must be)
+_RETRIEVAL_VALUES: dict[str, tuple[Any, str]] = {
+    "init_strength": (lambda v: _real(v) and 0 < v <= 1, "a number in (0, 1]"),
+    "free_init_strength": (lambda v: _real(v) and 0 < v <= 1, "a number in (0, 1]"),
+    "free_edit_hz": (lambda v: v is None or (_real(v) and 0 < v < FPS / 2),
+                     f"None or a frequency in Hz below the Nyquist frequency {FPS / 2:g}"),
+    **{name: (lambda v: isinstance(v, bool), "True or False")
+       for name in ("init_fit", "route_legs", "still_legs", "gait_legs")},
+}
+assert _RETRIEVAL_VALUES.keys() == RETRIEVAL_ONLY.keys()
 _OWN = ("cfg_scale", "sampler", "eta", "realism", "init", "init_strength", "free_init_strength", "free_edit_hz",
         "init_fit", "route_legs", "still_legs", "gait_legs")   # SamplingConfig fields
 
@@ -120,16 +136,9 @@ class SamplingConfig:
             raise ValueError(f"init: must be one of {', '.join(INITS)}, got {self.init!r}")
         for name, default in RETRIEVAL_ONLY.items():
             value = getattr(self, name)
-            if isinstance(default, bool):
-                if not isinstance(value, bool):
-                    raise ValueError(f"{name}: must be True or False, got {value!r}")
-            elif name == "free_edit_hz":
-                if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
-                                          or not 0 < value < FPS / 2):
-                    raise ValueError(f"{name}: must be None or a frequency in Hz below the Nyquist "
-                                     f"frequency {FPS / 2:g}, got {value!r}")
-            elif isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= 1:
-                raise ValueError(f"{name}: must be a number in (0, 1], got {value!r}")
+            valid, must_be = _RETRIEVAL_VALUES[name]
+            if not valid(value):
+                raise ValueError(f"{name}: must be {must_be}, got {value!r}")
             if self.init == "noise" and value != default:
                 raise ValueError(f"{name}: only a retrieval start reads it (init is 'noise')")
         if not isinstance(self.realism, bool):

@@ -59,7 +59,7 @@ def parse_preset(obj: Any, where: str = "preset") -> Preset:
         raise ValueError(f"{where}: {e}") from None
     preset = s.get("preset", "default")
     if preset not in PRESETS:
-        raise ValueError(f"{where}.settings.preset: {s.get('preset')!r} is not one of {', '.join(PRESETS)}")
+        raise ValueError(f"{where}.settings.preset: {preset!r} is not one of {', '.join(PRESETS)}")
     n = s.get("num_samples", 1)
     if not isinstance(n, int) or not 1 <= n <= MAX_VARIATIONS:
         raise ValueError(f"{where}.settings.num_samples: must be 1–{MAX_VARIATIONS}")
