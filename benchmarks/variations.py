@@ -25,7 +25,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.retrieval import _local  # noqa: E402  (joints from the first frame's pelvis on the floor)
+
+def _local(j: np.ndarray) -> np.ndarray:
+    """Joints ``(T, 22, 3)`` relative to the first frame's pelvis on the floor plane (as
+    benchmarks/retrieval.py: the benchmarks are scripts, not a package to import from)."""
+    return j - j[:1, :1] * np.array([1.0, 0.0, 1.0])
 
 
 def prompt_row(pipe, label: str, prompt: str, args: argparse.Namespace) -> dict:
